@@ -38,6 +38,9 @@ enum Command {
         /// Print the time spent in each stage of the step at the end.
         #[arg(long)]
         profile: bool,
+        /// Write one CSV line per step (time, Δt, solver iterations and errors) to this file.
+        #[arg(long, value_name = "FILE")]
+        log_steps: Option<PathBuf>,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
@@ -62,12 +65,14 @@ fn main() -> ExitCode {
             end_time,
             threads,
             profile,
+            log_steps,
         } => run::run(&run::Options {
             scene,
             output,
             end_time,
             threads,
             profile,
+            log_steps,
         }),
         Command::Check { scene } => run::check(&scene),
         Command::Schema => {

@@ -15,6 +15,7 @@ pub struct Options {
     pub end_time: Option<f64>,
     pub threads: Option<usize>,
     pub profile: bool,
+    pub log_steps: Option<PathBuf>,
 }
 
 fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
@@ -211,6 +212,11 @@ pub fn run(opts: &Options) -> ExitCode {
     let mut frame = 0u64;
     let mut last_report = (Instant::now(), 0u64);
     let mut rate = 0.0;
+    let mut stats = unisph::pressure::RunStats::default();
+    let mut log = match step_log(opts) {
+        Ok(l) => l,
+        Err(code) => return code,
+    };
     while world.time < end * (1.0 - 1e-9) {
         let next = (((frame + 1) as f64) * interval).min(end);
         let max_dt = (next - world.time).max(0.0) as unisph::Real;
@@ -219,6 +225,10 @@ pub fn run(opts: &Options) -> ExitCode {
             let code = fail(SIM_FAILED, e);
             eprintln!("frames 0..={frame} in {} stay readable", dir.display());
             return code;
+        }
+        stats.add(&world.stats);
+        if let Some(f) = &mut log {
+            log_step(f, world);
         }
         if world.time >= next - 1e-6 * interval && frame < frames {
             frame += 1;
@@ -238,8 +248,10 @@ pub fn run(opts: &Options) -> ExitCode {
         }
         if world.steps % 16 == 0 {
             bar.set_message(format!(
-                "t = {:.4} s, {rate:.0} steps/s, dt {:.2e} s, {n} particles",
-                world.time, world.last_dt
+                "t = {:.4} s, {rate:.0} steps/s, dt {:.2e} s, {n} particles{}",
+                world.time,
+                world.last_dt,
+                solver_status(&world.stats)
             ));
         }
     }
@@ -265,8 +277,54 @@ pub fn run(opts: &Options) -> ExitCode {
             rss as f64 / n.max(1) as f64
         );
     }
+    print!("{}", stats.summary());
     if opts.profile {
         print!("{}", world.profile.report());
     }
     ExitCode::SUCCESS
+}
+
+/// Iterations and error of the last step's solves, for the progress bar.
+fn solver_status(s: &unisph::pressure::StepStats) -> String {
+    let mut out = String::new();
+    if let Some(d) = &s.divergence {
+        out += &format!(", div {} it", d.iterations);
+    }
+    if let Some(d) = &s.density {
+        out += &format!(", ρ {} it, err {:.3} %", d.iterations, 100.0 * d.error);
+    }
+    out
+}
+
+/// `--log-steps FILE`: one CSV line per step.
+fn step_log(opts: &Options) -> Result<Option<std::io::BufWriter<std::fs::File>>, ExitCode> {
+    use std::io::Write;
+    let Some(path) = opts.log_steps.as_ref() else {
+        return Ok(None);
+    };
+    let bad = |e: std::io::Error| fail(BAD_INPUT, format!("--log-steps {}: {e}", path.display()));
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(bad)?);
+    writeln!(
+        f,
+        "step,time,dt,density_iterations,density_error,divergence_iterations,divergence_error"
+    )
+    .map_err(bad)?;
+    Ok(Some(f))
+}
+
+fn log_step(f: &mut std::io::BufWriter<std::fs::File>, w: &unisph::World) {
+    use std::io::Write;
+    let (di, de) = w
+        .stats
+        .density
+        .map_or((0, 0.0), |r| (r.iterations, r.error));
+    let (vi, ve) = w
+        .stats
+        .divergence
+        .map_or((0, 0.0), |r| (r.iterations, r.error));
+    let _ = writeln!(
+        f,
+        "{},{:.6},{:.4e},{di},{de:.4e},{vi},{ve:.4e}",
+        w.steps, w.time, w.last_dt
+    );
 }

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use unisph::kernel::KernelKind;
 use unisph::particles::Particles;
-use unisph::pressure::{PressureMethod, Wcsph};
+use unisph::pressure::{Dfsph, Iisph, PressureMethod, Wcsph};
 use unisph::timestep::TimeStepSettings;
 use unisph::viscosity::ViscosityMethod;
 use unisph::world::{Material, Settings};
@@ -154,6 +154,14 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         ));
     }
     let dt_min = positive("simulation.time_step.min", sim.time_step.min)?;
+    let dt_initial = positive("simulation.time_step.initial", sim.time_step.initial)?;
+    let growth = sim.time_step.growth;
+    if !(growth.is_finite() && growth >= 1.0) {
+        return Err(SceneError::at(
+            "simulation.time_step.growth",
+            format!("expected a number ≥ 1, found {growth}"),
+        ));
+    }
     let dt_max = positive("simulation.time_step.max", sim.time_step.max)?;
     if dt_max < dt_min {
         return Err(SceneError::at(
@@ -243,8 +251,14 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
                         format!("expected 1 to 4, found {}", b.layers),
                     ));
                 }
-                let pts =
-                    sample::box_container(b.min, b.max, d, b.layers, b.open_top.then_some(up));
+                let pts = sample::box_container(
+                    b.min,
+                    b.max,
+                    d,
+                    rest_gap(sim.kernel, h, d, b.layers),
+                    b.layers,
+                    b.open_top.then_some(up),
+                );
                 boundary.extend(pts.iter().map(|p| vec3(*p)));
             }
             Object::MeshWall(m) => {
@@ -309,11 +323,64 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
                 exponent: gamma as Real,
             })
         }
+        Pressure::Dfsph(s) => {
+            let path = "simulation.pressure";
+            let (min, max) = iterations(path, "", s.min_iterations, s.max_iterations)?;
+            let (dmin, dmax) = iterations(
+                path,
+                "divergence_",
+                s.divergence_min_iterations,
+                s.divergence_max_iterations,
+            )?;
+            PressureMethod::Dfsph(Dfsph {
+                max_density_error: percent(&join(path, "max_density_error"), s.max_density_error)?,
+                max_divergence_error: 0.01
+                    * positive(&join(path, "max_divergence_error"), s.max_divergence_error)?
+                        as Real,
+                min_iterations: min,
+                max_iterations: max,
+                divergence_min_iterations: dmin,
+                divergence_max_iterations: dmax,
+                divergence_solve: s.divergence_solve,
+                warm_start: s.warm_start,
+            })
+        }
+        Pressure::Iisph(s) => {
+            let path = "simulation.pressure";
+            let (min, max) = iterations(path, "", s.min_iterations, s.max_iterations)?;
+            if !(s.omega > 0.0 && s.omega <= 1.0) {
+                return Err(SceneError::at(
+                    join(path, "omega"),
+                    format!("expected a number in (0, 1], found {}", s.omega),
+                ));
+            }
+            PressureMethod::Iisph(Iisph {
+                max_density_error: percent(&join(path, "max_density_error"), s.max_density_error)?,
+                min_iterations: min,
+                max_iterations: max,
+                omega: s.omega as Real,
+                warm_start: s.warm_start,
+            })
+        }
     };
     let pressure_desc = match &pressure {
         PressureMethod::Wcsph(w) => format!(
             "wcsph (speed of sound {:.3} m/s, exponent {})",
             w.speed_of_sound, w.exponent
+        ),
+        PressureMethod::Dfsph(s) => format!(
+            "dfsph (density error ≤ {} %, divergence error ≤ {} %/s, {}–{} iterations)",
+            100.0 * s.max_density_error,
+            100.0 * s.max_divergence_error,
+            s.min_iterations,
+            s.max_iterations
+        ),
+        PressureMethod::Iisph(s) => format!(
+            "iisph (density error ≤ {} %, ω = {}, {}–{} iterations)",
+            100.0 * s.max_density_error,
+            s.omega,
+            s.min_iterations,
+            s.max_iterations
         ),
     };
 
@@ -329,6 +396,8 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
             cfl: cfl as Real,
             min: dt_min as Real,
             max: dt_max as Real,
+            initial: dt_initial as Real,
+            growth: growth as Real,
         },
         pressure,
         reorder_interval: sim.reorder_interval,
@@ -376,4 +445,37 @@ fn dedup<T: PartialEq + Copy>(v: &[T]) -> Vec<T> {
         }
     }
     out
+}
+
+/// A tolerance in percent, in (0, 100], as a fraction.
+fn percent(path: &str, v: f64) -> Result<Real, SceneError> {
+    if !(v > 0.0 && v <= 100.0) {
+        return Err(SceneError::at(
+            path,
+            format!("expected a percentage in (0, 100], found {v}"),
+        ));
+    }
+    Ok((0.01 * v) as Real)
+}
+
+/// `{prefix}min_iterations` ≤ `{prefix}max_iterations`, the maximum at least 1.
+fn iterations(path: &str, prefix: &str, min: u32, max: u32) -> Result<(u32, u32), SceneError> {
+    if max == 0 || min > max {
+        return Err(SceneError::at(
+            join(path, &format!("{prefix}max_iterations")),
+            format!("expected at least 1 and at least {prefix}min_iterations ({min}), found {max}"),
+        ));
+    }
+    Ok((min, max))
+}
+
+/// The wall gap at which a fluid lattice starts at rest next to a container (Akinci volumes).
+fn rest_gap(kernel: KernelName, h: f64, d: f64, layers: u32) -> f64 {
+    use unisph::boundary::akinci2012::rest_gap;
+    use unisph::kernel::{CubicSpline, WendlandC2};
+    let (h, d) = (h as Real, d as Real);
+    (match kernel {
+        KernelName::CubicSpline => rest_gap(&CubicSpline::new(h), d, layers),
+        KernelName::WendlandC2 => rest_gap(&WendlandC2::new(h), d, layers),
+    }) as f64
 }

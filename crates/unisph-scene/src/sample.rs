@@ -31,10 +31,17 @@ pub fn fill_box(min: P3, max: P3, d: f64) -> Vec<P3> {
 }
 
 /// Walls of a box container with inner faces `min`, `max`: `layers` lattice layers of spacing
-/// `d` behind every face, the first d/2 behind it, so a fluid lattice filling the box sits one
-/// spacing from the first layer. With `open_top`, nothing is placed above the inner face of axis
-/// `up` (the walls stop there).
-pub fn box_container(min: P3, max: P3, d: f64, layers: u32, open_top: Option<usize>) -> Vec<P3> {
+/// `d` behind every face, the first `gap − d/2` behind it, so a fluid lattice filling the box sits
+/// `gap` from the first layer (see `unisph::boundary::akinci2012::rest_gap`). With `open_top`,
+/// nothing is placed above the inner face of axis `up` (the walls stop there).
+pub fn box_container(
+    min: P3,
+    max: P3,
+    d: f64,
+    gap: f64,
+    layers: u32,
+    open_top: Option<usize>,
+) -> Vec<P3> {
     let t = layers as f64 * d;
     let mut n = [0usize; 3];
     let mut start = [0f64; 3];
@@ -50,13 +57,21 @@ pub fn box_container(min: P3, max: P3, d: f64, layers: u32, open_top: Option<usi
     for i in 0..n[0] {
         for j in 0..n[1] {
             for k in 0..n[2] {
-                let p = [
+                let mut p = [
                     start[0] + i as f64 * d,
                     start[1] + j as f64 * d,
                     start[2] + k as f64 * d,
                 ];
                 if (0..3).all(|a| inside(&p, a)) {
                     continue;
+                }
+                // Push each wall outward so its first layer is `gap` from the fluid lattice.
+                for a in 0..3 {
+                    if p[a] < min[a] {
+                        p[a] -= gap - d;
+                    } else if p[a] > max[a] {
+                        p[a] += gap - d;
+                    }
                 }
                 if let Some(up) = open_top {
                     let sign_up = max[up];

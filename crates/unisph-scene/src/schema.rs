@@ -99,6 +99,14 @@ pub struct TimeStep {
     /// Largest step (s).
     #[serde(default = "default_dt_max")]
     pub max: f64,
+    /// Largest first step (s). Implicit solvers build the hydrostatic pressure of a column over
+    /// their first steps; a small first step keeps each of them within the iteration limit.
+    #[serde(default = "default_dt_initial")]
+    pub initial: f64,
+    /// Largest factor by which a step may exceed the stability limit of the step before
+    /// (dimensionless, ≥ 1).
+    #[serde(default = "default_dt_growth")]
+    pub growth: f64,
 }
 
 fn default_cfl() -> f64 {
@@ -110,6 +118,12 @@ fn default_dt_min() -> f64 {
 fn default_dt_max() -> f64 {
     5e-3
 }
+fn default_dt_initial() -> f64 {
+    1e-3
+}
+fn default_dt_growth() -> f64 {
+    1.25
+}
 
 impl Default for TimeStep {
     fn default() -> Self {
@@ -117,6 +131,8 @@ impl Default for TimeStep {
             cfl: default_cfl(),
             min: default_dt_min(),
             max: default_dt_max(),
+            initial: default_dt_initial(),
+            growth: default_dt_growth(),
         }
     }
 }
@@ -231,8 +247,88 @@ tagged!(
     Pressure, "method", {
         /// Weakly compressible SPH (Becker & Teschner 2007), Tait equation of state.
         "wcsph" => Wcsph(WcsphSpec),
+        /// Divergence-free SPH (Bender & Koschier 2015/2017): a divergence-free and a
+        /// constant-density solve per step.
+        "dfsph" => Dfsph(DfsphSpec),
+        /// Implicit incompressible SPH (Ihmsen et al. 2014), relaxed Jacobi.
+        "iisph" => Iisph(IisphSpec),
     }
 );
+
+/// DFSPH parameters.
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct DfsphSpec {
+    /// Largest mean compression after the density solve, in percent of the rest density
+    /// (SPlisHSPlasH `maxError`). Every material must meet it.
+    #[serde(default = "default_density_error")]
+    pub max_density_error: f64,
+    /// Largest mean compression rate after the divergence solve, in percent of the rest density
+    /// per second. 100 %/s equals SPlisHSPlasH's default `maxErrorV` = 0.1 % per step at Δt = 1 ms.
+    #[serde(default = "default_divergence_error")]
+    pub max_divergence_error: f64,
+    /// Fewest Jacobi iterations of the density solve.
+    #[serde(default = "default_min_iterations")]
+    pub min_iterations: u32,
+    /// Most Jacobi iterations of the density solve.
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: u32,
+    /// Fewest iterations of the divergence solve.
+    #[serde(default = "default_divergence_min_iterations")]
+    pub divergence_min_iterations: u32,
+    /// Most iterations of the divergence solve.
+    #[serde(default = "default_max_iterations")]
+    pub divergence_max_iterations: u32,
+    /// Run the divergence-free solve.
+    #[serde(default = "yes")]
+    pub divergence_solve: bool,
+    /// Start each solve from the last step's solution.
+    #[serde(default = "yes")]
+    pub warm_start: bool,
+}
+
+/// IISPH parameters.
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct IisphSpec {
+    /// Largest mean compression, in percent of the rest density. Every material must meet it.
+    #[serde(default = "default_density_error")]
+    pub max_density_error: f64,
+    /// Fewest relaxed-Jacobi iterations.
+    #[serde(default = "default_min_iterations")]
+    pub min_iterations: u32,
+    /// Most relaxed-Jacobi iterations.
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: u32,
+    /// Relaxation ω of the Jacobi update, in (0, 1] (0.5 in the paper).
+    #[serde(default = "default_omega")]
+    pub omega: f64,
+    /// Start from half of the last step's pressure, as in the paper.
+    #[serde(default = "yes")]
+    pub warm_start: bool,
+}
+
+fn default_density_error() -> f64 {
+    0.01
+}
+fn default_divergence_error() -> f64 {
+    100.0
+}
+fn default_min_iterations() -> u32 {
+    2
+}
+fn default_divergence_min_iterations() -> u32 {
+    1
+}
+fn default_max_iterations() -> u32 {
+    100
+}
+fn default_omega() -> f64 {
+    0.5
+}
+fn yes() -> bool {
+    true
+}
 
 /// WCSPH parameters.
 #[derive(Deserialize, JsonSchema, Debug, Clone)]

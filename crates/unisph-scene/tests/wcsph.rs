@@ -153,7 +153,7 @@ fn fluid_rests_on_an_obj_mesh_wall() {
     let mut b = build(&s, &dir, "mesh_floor").unwrap_or_else(|e| panic!("{e}"));
     // The container's walls plus ≈ (0.4 / d + 1)² floor samples.
     let walls =
-        unisph_scene::sample::box_container([0.0; 3], [0.4, 0.8, 0.4], 0.025, 2, None).len();
+        unisph_scene::sample::box_container([0.0; 3], [0.4, 0.8, 0.4], 0.025, 0.025, 2, None).len();
     let floor = b.summary.boundary_particles - walls;
     assert!((250..=400).contains(&floor), "{floor} floor samples");
     run_until(&mut b.world, 0.6);

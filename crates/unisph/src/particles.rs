@@ -22,6 +22,8 @@ pub struct Particles {
     pub rest_density: Vec<Real>,
     /// Rest volume V⁰ = m/ρ₀ (m³).
     pub rest_volume: Vec<Real>,
+    /// Last divergence-solve pressure times Δt (Pa s), DFSPH's warm start.
+    pub divergence_warm_start: Vec<Real>,
     /// Index into the world's materials.
     pub material: Vec<u16>,
     /// The particle's index at creation; stays with the particle through reorders.
@@ -38,6 +40,7 @@ macro_rules! for_each_field {
         $f(&mut $self.mass $(, $arg)*);
         $f(&mut $self.rest_density $(, $arg)*);
         $f(&mut $self.rest_volume $(, $arg)*);
+        $f(&mut $self.divergence_warm_start $(, $arg)*);
         $f(&mut $self.material $(, $arg)*);
         $f(&mut $self.id $(, $arg)*);
     };
@@ -63,6 +66,7 @@ impl Particles {
         self.mass.push(mass);
         self.rest_density.push(rest_density);
         self.rest_volume.push(mass / rest_density);
+        self.divergence_warm_start.push(0.0);
         self.material.push(material);
     }
 
@@ -73,7 +77,7 @@ impl Particles {
 
     /// Bytes held per particle by these arrays.
     pub fn bytes_per_particle() -> usize {
-        4 * std::mem::size_of::<Vec3>() + 5 * std::mem::size_of::<Real>() + 2 + 4
+        4 * std::mem::size_of::<Vec3>() + 6 * std::mem::size_of::<Real>() + 2 + 4
     }
 
     /// `order[id] = current index`, to present particles in creation order.
@@ -105,6 +109,7 @@ mod tests {
             p.a[i] = Vec3::splat(20.0 + f);
             p.density[i] = 30.0 + f;
             p.pressure[i] = 40.0 + f;
+            p.divergence_warm_start[i] = 60.0 + f;
         }
         p.permute(&[3, 0, 4, 1, 2]);
         for (new, old) in [3usize, 0, 4, 1, 2].into_iter().enumerate() {
@@ -114,6 +119,7 @@ mod tests {
             assert_eq!(p.a[new], Vec3::splat(20.0 + f));
             assert_eq!(p.density[new], 30.0 + f);
             assert_eq!(p.pressure[new], 40.0 + f);
+            assert_eq!(p.divergence_warm_start[new], 60.0 + f);
             assert_eq!(p.mass[new], 1.0 + f);
             assert_eq!(p.rest_density[new], 1000.0 + f);
             assert_eq!(p.rest_volume[new], (1.0 + f) / (1000.0 + f));

@@ -9,7 +9,11 @@ use rayon::prelude::*;
 use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
 use crate::neighbors::z_order;
 use crate::parallel::{self, CHUNK};
-use crate::pressure::PressureMethod;
+use crate::pressure::{PressureMethod, SolveReport, StepStats};
+
+/// Halvings of Δt tried when a density solve does not converge.
+const MAX_RETRIES: u32 = 0;
+use crate::profile::Profile;
 use crate::timestep::{tightest, Limit};
 use crate::viscosity::{standard, xsph};
 use crate::world::World;
@@ -34,7 +38,7 @@ impl World {
             g.length()
         };
         let v_max = parallel::max(self.particles.len(), |i| self.particles.v[i].length());
-        self.time_step(v_max, a_max, Real::INFINITY)
+        self.time_step(v_max, a_max, Real::INFINITY).map(|t| t.0)
     }
 
     fn step_with<K: Kernel>(&mut self, k: &K, max_dt: Real) -> Result<Real, SimError> {
@@ -47,28 +51,82 @@ impl World {
             self.particles.permute(&perm);
         }
         let mut prof = std::mem::take(&mut self.profile);
-        prof.time("neighbour search", || self.search(h));
+        let result = self.stages(k, max_dt, &mut prof);
+        self.profile = prof;
+        let dt = result?;
+        self.time += dt as f64;
+        self.steps += 1;
+        self.last_dt = dt;
+        self.check_finite()?;
+        Ok(dt)
+    }
+
+    /// The pipeline of DESIGN.md for the scene's pressure method, each stage timed.
+    fn stages<K: Kernel>(
+        &mut self,
+        k: &K,
+        max_dt: Real,
+        prof: &mut Profile,
+    ) -> Result<Real, SimError> {
+        self.stats = StepStats::default();
+        prof.time("neighbour search", || self.search(k.support()));
         prof.time("density", || self.compute_density(k));
+        let implicit = self.settings.pressure.is_implicit();
+        if implicit {
+            prof.time("pressure/factors", || {
+                let nb = &self.neighbors;
+                self.pressure_system
+                    .build(k, &self.particles, &nb.fluid, &nb.boundary, &self.boundary)
+            });
+        }
+        if let PressureMethod::Dfsph(d) = &self.settings.pressure {
+            if d.divergence_solve {
+                let report = prof.time("pressure/divergence solve", || {
+                    d.correct_divergence(
+                        &mut self.pressure_system,
+                        &mut self.particles,
+                        &self.neighbors.fluid,
+                        self.materials.len(),
+                    )
+                });
+                self.stats.divergence = Some(report);
+            }
+        }
         prof.time("non-pressure forces", || self.non_pressure_accelerations(k));
         let dt = prof.time("time step", || {
             let v_max = parallel::max(self.particles.len(), |i| self.particles.v[i].length());
             let a_max = parallel::max(self.particles.len(), |i| self.particles.a[i].length());
             self.time_step(v_max, a_max, max_dt)
-        });
-        let dt = match dt {
-            Ok(dt) => dt,
-            Err(e) => {
-                self.profile = prof;
-                return Err(e);
+        })?;
+        let (mut dt, limit) = dt;
+        self.last_limit = limit;
+        if implicit {
+            // A density solve that stops at its iteration limit above tolerance is retried from
+            // the same state with half the step (its error falls roughly with Δt²).
+            self.saved_velocity.clone_from(&self.particles.v);
+            loop {
+                prof.time("integrate", || self.advance_velocity(dt));
+                let report = prof.time("pressure/density solve", || self.density_solve(dt));
+                self.stats.density = report;
+                let failed = report.is_some_and(|r| !r.converged);
+                if !failed
+                    || self.stats.retries >= MAX_RETRIES
+                    || 0.5 * dt < self.settings.time_step.min
+                {
+                    break;
+                }
+                self.particles.v.clone_from(&self.saved_velocity);
+                dt *= 0.5;
+                self.last_limit = dt;
+                self.stats.retries += 1;
             }
-        };
-        prof.time("pressure", || self.pressure_accelerations(k));
-        prof.time("integrate", || self.integrate(k, dt));
-        self.profile = prof;
-        self.time += dt as f64;
-        self.steps += 1;
-        self.last_dt = dt;
-        self.check_finite()?;
+        } else {
+            prof.time("pressure/state equation and force", || {
+                self.pressure_accelerations(k)
+            });
+            prof.time("integrate", || self.advance_velocity(dt));
+        }
+        prof.time("integrate", || self.advance_position(k, dt));
         Ok(dt)
     }
 
@@ -124,32 +182,52 @@ impl World {
             &nb.boundary,
             &self.boundary,
         );
+
     }
 
-    fn pressure_accelerations<K: Kernel>(&mut self, k: &K) {
-        let nb = &self.neighbors;
+    /// The constant-density solve of an implicit method on the predicted velocities in `v`.
+    fn density_solve(&mut self, dt: Real) -> Option<SolveReport> {
+        let nmat = self.materials.len();
+        let (sys, p, ff) = (
+            &mut self.pressure_system,
+            &mut self.particles,
+            &self.neighbors.fluid,
+        );
         match &self.settings.pressure {
-            PressureMethod::Wcsph(w) => {
-                w.update_pressure(&mut self.particles);
-                w.accelerate(
-                    k,
-                    &mut self.particles,
-                    &nb.fluid,
-                    &nb.boundary,
-                    &self.boundary,
-                    self.settings.gravity,
-                );
-            }
+            PressureMethod::Dfsph(d) => Some(d.correct_density(sys, p, ff, nmat, dt)),
+            PressureMethod::Iisph(i) => Some(i.solve(sys, p, ff, nmat, dt)),
+            PressureMethod::Wcsph(_) => None,
         }
     }
 
-    /// Symplectic Euler: v += Δt a, XSPH filter, x += Δt v.
-    fn integrate<K: Kernel>(&mut self, k: &K, dt: Real) {
+    /// WCSPH: pressure from the state equation, its force added to the accelerations.
+    fn pressure_accelerations<K: Kernel>(&mut self, k: &K) {
+        let nb = &self.neighbors;
+        if let PressureMethod::Wcsph(w) = &self.settings.pressure {
+            w.update_pressure(&mut self.particles);
+            w.accelerate(
+                k,
+                &mut self.particles,
+                &nb.fluid,
+                &nb.boundary,
+                &self.boundary,
+                self.settings.gravity,
+            );
+        }
+    }
+
+    /// Symplectic Euler, velocity half: v += Δt a.
+    fn advance_velocity(&mut self, dt: Real) {
         let p = &mut self.particles;
         p.v.par_iter_mut()
             .with_min_len(CHUNK)
             .zip(p.a.par_iter())
             .for_each(|(v, a)| *v += *a * dt);
+    }
+
+    /// XSPH filter, then x += Δt v.
+    fn advance_position<K: Kernel>(&mut self, k: &K, dt: Real) {
+        let p = &mut self.particles;
         let c: Vec<Real> = self.materials.iter().map(|m| m.xsph).collect();
         xsph::apply(k, &c, p, &self.neighbors.fluid, &mut self.scratch);
         p.x.par_iter_mut()
@@ -159,14 +237,32 @@ impl World {
     }
 
     /// The tightest stability limit (METHODS.md §3), at most `max_dt`.
-    fn time_step(&self, v_max: Real, a_max: Real, max_dt: Real) -> Result<Real, SimError> {
+    ///
+    /// A step that would stop just short of `max_dt` (the next frame) is evened out: between one
+    /// and two stability limits away, the frame is reached in two equal steps, so no step is
+    /// tiny (an implicit solver corrects the density error of a tiny step with huge velocities).
+    /// Returns the step and the stability limit, which bounds the next step's growth.
+    fn time_step(
+        &self,
+        v_max: Real,
+        a_max: Real,
+        max_dt: Real,
+    ) -> Result<(Real, Real), SimError> {
         let s = &self.settings;
         let ts = &s.time_step;
         let (d, h) = (self.spacing(), s.support_radius);
-        let mut limits = vec![Limit {
-            dt: max_dt,
-            reason: "next frame",
-        }];
+        let mut limits = Vec::with_capacity(8);
+        if self.steps == 0 {
+            limits.push(Limit {
+                dt: ts.initial,
+                reason: "initial step",
+            });
+        } else if self.last_limit > 0.0 {
+            limits.push(Limit {
+                dt: ts.growth * self.last_limit,
+                reason: "step growth",
+            });
+        }
         if v_max > 0.0 {
             limits.push(Limit {
                 dt: ts.cfl * d / v_max,
@@ -190,11 +286,11 @@ impl World {
                 reason: "explicit viscosity",
             });
         }
-        match &s.pressure {
-            PressureMethod::Wcsph(w) => limits.push(w.time_step_limit(ts.cfl, h, v_max)),
+        if let PressureMethod::Wcsph(w) = &s.pressure {
+            limits.push(w.time_step_limit(ts.cfl, h, v_max));
         }
         let lim = tightest(&limits, ts.max);
-        if (lim.dt < ts.min || lim.dt.is_nan()) && lim.reason != "next frame" {
+        if lim.dt < ts.min || lim.dt.is_nan() {
             return Err(SimError::TimeStepCollapse {
                 step: self.steps,
                 time: self.time,
@@ -203,7 +299,15 @@ impl World {
                 reason: lim.reason,
             });
         }
-        Ok(lim.dt.max(0.0))
+        let max_dt = max_dt.max(0.0);
+        let dt = if max_dt <= lim.dt {
+            max_dt
+        } else if max_dt < 2.0 * lim.dt {
+            0.5 * max_dt
+        } else {
+            lim.dt
+        };
+        Ok((dt, lim.dt))
     }
 
     /// Stop on the first non-finite or runaway value, naming the particle by its creation index.

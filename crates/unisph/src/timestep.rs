@@ -11,6 +11,10 @@ pub struct TimeStepSettings {
     pub min: Real,
     /// Largest step (s).
     pub max: Real,
+    /// Largest first step (s).
+    pub initial: Real,
+    /// Largest ratio of a step's limit to the previous step's limit (≥ 1).
+    pub growth: Real,
 }
 
 impl Default for TimeStepSettings {
@@ -19,6 +23,8 @@ impl Default for TimeStepSettings {
             cfl: 0.4,
             min: 1e-7,
             max: 5e-3,
+            initial: 1e-3,
+            growth: 1.25,
         }
     }
 }

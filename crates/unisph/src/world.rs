@@ -4,7 +4,7 @@ use crate::boundary::BoundarySet;
 use crate::kernel::{CubicSpline, KernelKind, WendlandC2};
 use crate::neighbors::{CellGrid, NeighborList};
 use crate::particles::Particles;
-use crate::pressure::PressureMethod;
+use crate::pressure::{PressureMethod, PressureSystem, StepStats};
 use crate::profile::Profile;
 use crate::timestep::TimeStepSettings;
 use crate::viscosity::ViscosityMethod;
@@ -59,8 +59,14 @@ pub struct World {
     pub steps: u64,
     /// The last step taken (s).
     pub last_dt: Real,
+    /// The stability limit of the last step (s), before frame alignment.
+    pub last_limit: Real,
     pub profile: Profile,
+    /// What the pressure solvers did in the last step.
+    pub stats: StepStats,
+    pub(crate) pressure_system: PressureSystem,
     pub(crate) scratch: Vec<Vec3>,
+    pub(crate) saved_velocity: Vec<Vec3>,
 }
 
 impl World {
@@ -99,8 +105,12 @@ impl World {
             time: 0.0,
             steps: 0,
             last_dt: 0.0,
+            last_limit: 0.0,
             profile: Profile::default(),
+            stats: StepStats::default(),
+            pressure_system: PressureSystem::default(),
             scratch: Vec::new(),
+            saved_velocity: Vec::new(),
         })
     }
 

@@ -1,10 +1,131 @@
 //! Pressure solvers. Every dynamic particle of every phase takes part.
 
+pub mod dfsph;
+pub mod iisph;
+pub mod ppe;
 pub mod wcsph;
+pub use dfsph::Dfsph;
+pub use iisph::Iisph;
+pub use ppe::{PressureSystem, SolveReport};
 pub use wcsph::Wcsph;
 
 /// The scene's pressure method.
 #[derive(Clone, Debug)]
 pub enum PressureMethod {
     Wcsph(Wcsph),
+    Dfsph(Dfsph),
+    Iisph(Iisph),
+}
+
+impl PressureMethod {
+    /// Whether the method solves for pressure implicitly (and so needs no acoustic Δt limit).
+    pub fn is_implicit(&self) -> bool {
+        !matches!(self, PressureMethod::Wcsph(_))
+    }
+
+    /// The tolerance of the constant-density solve, as a fraction of ρ₀ (implicit methods).
+    pub fn density_tolerance(&self) -> Option<crate::Real> {
+        match self {
+            PressureMethod::Wcsph(_) => None,
+            PressureMethod::Dfsph(d) => Some(d.max_density_error),
+            PressureMethod::Iisph(i) => Some(i.max_density_error),
+        }
+    }
+}
+
+/// What the solvers did in the last step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    /// The constant-density solve (DFSPH, IISPH).
+    pub density: Option<SolveReport>,
+    /// The divergence-free solve (DFSPH).
+    pub divergence: Option<SolveReport>,
+    /// Times the step was halved because the density solve did not converge.
+    pub retries: u32,
+}
+
+/// Totals of one solve over a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveTally {
+    pub solves: u64,
+    pub iterations: u64,
+    pub max_iterations: u32,
+    /// Solves that stopped at their iteration limit above tolerance.
+    pub unconverged: u64,
+    pub error_sum: f64,
+    pub max_error: crate::Real,
+}
+
+impl SolveTally {
+    pub fn add(&mut self, r: &SolveReport) {
+        self.solves += 1;
+        self.iterations += r.iterations as u64;
+        self.max_iterations = self.max_iterations.max(r.iterations);
+        self.unconverged += (!r.converged) as u64;
+        self.error_sum += r.error as f64;
+        self.max_error = self.max_error.max(r.error);
+    }
+
+    pub fn mean_iterations(&self) -> f64 {
+        self.iterations as f64 / self.solves.max(1) as f64
+    }
+
+    pub fn mean_error(&self) -> f64 {
+        self.error_sum / self.solves.max(1) as f64
+    }
+}
+
+/// Solver totals over a run, for the summary at its end.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunStats {
+    pub density: SolveTally,
+    pub divergence: SolveTally,
+    /// Step halvings after unconverged density solves.
+    pub retries: u64,
+}
+
+impl RunStats {
+    pub fn add(&mut self, s: &StepStats) {
+        if let Some(r) = &s.density {
+            self.density.add(r);
+        }
+        if let Some(r) = &s.divergence {
+            self.divergence.add(r);
+        }
+        self.retries += s.retries as u64;
+    }
+
+    /// Lines for the end-of-run summary; empty for explicit methods.
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let d = &self.density;
+        if d.solves > 0 {
+            s += &format!(
+                "  density solve: {:.1} iterations per step (max {}), mean error {:.4} % (max {:.4} %), {} steps at the iteration limit\n",
+                d.mean_iterations(),
+                d.max_iterations,
+                100.0 * d.mean_error(),
+                100.0 * d.max_error,
+                d.unconverged
+            );
+            if self.retries > 0 {
+                s += &format!(
+                    "  {} step halvings after unconverged density solves\n",
+                    self.retries
+                );
+            }
+        }
+        let v = &self.divergence;
+        if v.solves > 0 {
+            s += &format!(
+                "  divergence solve: {:.1} iterations per step (max {}), mean error {:.3} %/s (max {:.3} %/s), {} steps at the iteration limit\n",
+                v.mean_iterations(),
+                v.max_iterations,
+                100.0 * v.mean_error(),
+                100.0 * v.max_error,
+                v.unconverged
+            );
+        }
+        s
+    }
 }

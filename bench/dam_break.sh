@@ -1,0 +1,162 @@
+#!/usr/bin/env bash
+# Dam break: SPlisHSPlasH's DFSPH (pysplishsplash, headless) against unisph's DFSPH.
+#
+#   bench/dam_break.sh [--radius R] [--end-time T] [--threads N] [--build]
+#                      [--splash-only] [--unisph-only] [--kernel cubic|precomputed]
+#
+# Same geometry for both (scenes/dam_break.json: water block [0,0,0]-[0.5,1,0.48] in a closed
+# box with inner faces [0,0,0]-[2,1.6,0.48]), same fluid lattice (spacing 2r), DFSPH with a mean
+# density error of 0.01 % and a divergence error of 0.1 % per 1 ms step (= 100 %/s), CFL
+# Δt = 0.4·2r/v_max clamped to 5 ms, Akinci 2012 walls, cubic spline, standard viscosity
+# ν = 0.001 m²/s, XSPH 0.02. Neither writes particle data while timed (unisph writes one PLY
+# frame per simulated second with no attributes).
+#
+# Makes bench/.venv with pysplishsplash on first use. Prints, for each code: particles, steps,
+# wall seconds, ms per step, µs per particle-step, seconds per simulated second; then the ratio
+# SPlisHSPlasH / unisph of wall time per simulated second. Logs go to bench/out/.
+set -euo pipefail
+
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+root=$(cd "$here/.." && pwd)
+radius=0.02
+end_time=2.0
+threads=2
+build=0
+run_splash=1
+run_unisph=1
+kernel=cubic
+
+usage() { sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --radius) radius=$2; shift 2 ;;
+    --end-time) end_time=$2; shift 2 ;;
+    --threads) threads=$2; shift 2 ;;
+    --kernel) kernel=$2; shift 2 ;;
+    --build) build=1; shift ;;
+    --splash-only) run_unisph=0; shift ;;
+    --unisph-only) run_splash=0; shift ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "unknown option: $1" >&2; usage >&2; exit 2 ;;
+  esac
+done
+
+out="$here/out"
+mkdir -p "$out"
+venv="$here/.venv"
+py=python3
+
+busy_warning() {
+  local load
+  load=$(cut -d' ' -f1 /proc/loadavg)
+  if awk -v l="$load" 'BEGIN { exit !(l > 0.5) }'; then
+    echo "warning: load average $load before the $1 run: other processes share the cores," \
+      "timings are unreliable (OpenMP's spinning barriers suffer most)" >&2
+  fi
+}
+
+# --------------------------------------------------------------------------- SPlisHSPlasH
+splash_json=""
+if [ "$run_splash" = 1 ]; then
+  if [ ! -x "$venv/bin/python" ]; then
+    echo "creating $venv" >&2
+    "$py" -m venv "$venv"
+  fi
+  # find_spec does not import: importing without the preload below segfaults.
+  if ! "$venv/bin/python" -c 'import importlib.util, sys; sys.exit(importlib.util.find_spec("pysplishsplash") is None)'; then
+    echo "installing pysplishsplash into $venv" >&2
+    "$venv/bin/pip" install --quiet pysplishsplash
+  fi
+  # The wheel bundles its own libGLdispatch; without the system one preloaded, import segfaults.
+  gldispatch=$(ldconfig -p | awk '/libGLdispatch.so.0 /{print $NF; exit}')
+  if [ -z "$gldispatch" ]; then
+    echo "error: libGLdispatch.so.0 not found (Debian: apt-get install libglvnd0)" >&2
+    exit 1
+  fi
+  busy_warning SPlisHSPlasH
+  echo "== SPlisHSPlasH DFSPH: r = $radius m, end time $end_time s, $threads threads"
+  OMP_NUM_THREADS=$threads LD_PRELOAD="$gldispatch" "$venv/bin/python" "$here/splash_dam_break.py" \
+    --scene "$here/splash_dam_break.json" --unisph-scene "$here/unisph_dam_break.json" \
+    --radius "$radius" --end-time "$end_time" --kernel "$kernel" --out "$out/splash" \
+    >"$out/splash.log" 2>&1 || { tail -30 "$out/splash.log" >&2; echo "SPlisHSPlasH run failed, log: $out/splash.log" >&2; exit 1; }
+  grep '^splash:' "$out/splash.log"
+  splash_json=$(sed -n 's/^SPLASH_RESULT //p' "$out/splash.log")
+fi
+
+# --------------------------------------------------------------------------- unisph
+unisph_json=""
+if [ "$run_unisph" = 1 ]; then
+  bin="$root/target/release/unisph"
+  if [ "$build" = 1 ] || [ ! -x "$bin" ]; then
+    (cd "$root" && cargo build --release -p unisph-cli)
+  fi
+  scene="$out/unisph_dam_break.json"
+  "$py" - "$here/unisph_dam_break.json" "$scene" "$radius" <<'EOF'
+import json, sys
+src, dst, r = sys.argv[1], sys.argv[2], float(sys.argv[3])
+s = json.load(open(src))
+s["simulation"]["particle_radius"] = r
+json.dump(s, open(dst, "w"), indent=2)
+EOF
+  busy_warning unisph
+  echo "== unisph DFSPH: r = $radius m, end time $end_time s, $threads threads"
+  "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/unisph" \
+    >"$out/unisph.log" 2>&1 || { tail -30 "$out/unisph.log" >&2; echo "unisph run failed, log: $out/unisph.log" >&2; exit 1; }
+  grep -E '^(done|  wall|  density solve|  divergence solve)' "$out/unisph.log" || true
+  unisph_json=$("$py" - "$out/unisph.log" <<'EOF'
+import json, re, sys
+text = open(sys.argv[1], encoding="utf-8").read()
+m = re.search(r"done: ([0-9.eE+-]+) s simulated in (\d+) steps", text)
+w = re.search(r"wall ([0-9.eE+-]+) s, ([0-9.eE+-]+) ms per step, ([0-9.eE+-]+) µs per particle-step, (\d+) particles", text)
+if not (m and w):
+    sys.exit("could not parse the unisph summary in " + sys.argv[1])
+d = re.search(r"density solve: ([0-9.]+) iterations per step \(max (\d+)\), mean error ([0-9.eE+-]+) % \(max ([0-9.eE+-]+) %\), (\d+) steps at the iteration limit", text)
+v = re.search(r"divergence solve: ([0-9.]+) iterations per step", text)
+print(json.dumps({
+    "sim_time": float(m.group(1)), "steps": int(m.group(2)), "wall": float(w.group(1)),
+    "particles": int(w.group(4)),
+    "density_iterations": float(d.group(1)) if d else None,
+    "mean_error_percent": float(d.group(3)) if d else None,
+    "divergence_iterations": float(v.group(1)) if v else None,
+}))
+EOF
+)
+fi
+
+# --------------------------------------------------------------------------- summary
+"$py" - "$splash_json" "$unisph_json" <<'EOF'
+import json, sys
+rows = []
+for name, raw in (("SPlisHSPlasH", sys.argv[1]), ("unisph", sys.argv[2])):
+    if raw:
+        rows.append((name, json.loads(raw)))
+if not rows:
+    sys.exit(0)
+
+def fmt(x, f):
+    return "-" if x is None else f % x
+
+print()
+print("%-13s %9s %7s %9s %9s %11s %10s %9s %12s" % (
+    "", "particles", "steps", "wall s", "ms/step", "us/(p step)", "s/sim s", "rho it", "rho err %"))
+per_sim = {}
+for name, r in rows:
+    steps, wall, n, t = r["steps"], r["wall"], r["particles"], r["sim_time"]
+    per_sim[name] = wall / t
+    if "mean_error_percent" in r:
+        err = r["mean_error_percent"]  # the solver's own mean error at convergence
+    else:
+        c = r.get("mean_compression")  # realized compression read back from the density field
+        err = None if c is None else 100 * c
+    print("%-13s %9d %7d %9.3f %9.3f %11.3f %10.3f %9s %12s" % (
+        name, n, steps, wall, 1e3 * wall / steps, 1e6 * wall / (steps * n), wall / t,
+        fmt(r.get("density_iterations"), "%.2f"), fmt(err, "%.4f")))
+if len(per_sim) == 2:
+    ratio = per_sim["SPlisHSPlasH"] / per_sim["unisph"]
+    print()
+    print("ratio SPlisHSPlasH / unisph, wall time per simulated second: %.3f (%s is faster)" % (
+        ratio, "unisph" if ratio > 1 else "SPlisHSPlasH"))
+print("(rho err: unisph = its solver's mean error at convergence; SPlisHSPlasH = mean compression"
+      " max(rho/rho0 - 1, 0) of the density field at each step start, boundary included, since"
+      " pysplishsplash does not expose the solver's own error)")
+EOF

@@ -1,0 +1,123 @@
+//! Bender & Koschier 2015/2017, "Divergence-free smoothed particle hydrodynamics": a
+//! divergence-free solve on the current velocities at the start of the step and a constant-density
+//! solve on the predicted ones, both relaxed Jacobi with the factor α_i as preconditioner
+//! (METHODS.md §6.5). The shared operator is in `ppe.rs`.
+
+use rayon::prelude::*;
+
+use crate::neighbors::NeighborList;
+use crate::parallel::CHUNK;
+use crate::particles::Particles;
+use crate::pressure::ppe::{correct_density, JacobiSettings, PressureSystem, SolveReport};
+use crate::Real;
+
+#[derive(Clone, Debug)]
+pub struct Dfsph {
+    /// Largest mean compression after the density solve, as a fraction of ρ₀ (1e-4 = 0.01 %).
+    pub max_density_error: Real,
+    /// Largest mean compression rate after the divergence solve, as a fraction of ρ₀ per second.
+    pub max_divergence_error: Real,
+    pub min_iterations: u32,
+    pub max_iterations: u32,
+    pub divergence_min_iterations: u32,
+    pub divergence_max_iterations: u32,
+    /// Run the divergence-free solve (off: the constant-density solve alone).
+    pub divergence_solve: bool,
+    /// Start each solve from the last step's solution (in Δt-free units).
+    pub warm_start: bool,
+}
+
+impl Default for Dfsph {
+    fn default() -> Self {
+        Self {
+            max_density_error: 1e-4,
+            max_divergence_error: 1.0,
+            min_iterations: 2,
+            max_iterations: 100,
+            divergence_min_iterations: 1,
+            divergence_max_iterations: 100,
+            divergence_solve: true,
+            warm_start: true,
+        }
+    }
+}
+
+/// Relaxation of the Jacobi updates (SPlisHSPlasH and the SPH tutorial use ½).
+const OMEGA: Real = 0.5;
+/// Particles with fewer neighbours (dynamic + boundary) take no part in the divergence solve:
+/// deficient surface neighbourhoods otherwise "explode" (METHODS.md §6.5, 3D value).
+const MIN_DIVERGENCE_NEIGHBORS: u32 = 20;
+/// Warm-start weights. SPlisHSPlasH restarts the density solve from the full last solution and
+/// the divergence solve from half of it. With the full last pressure, a water column at rest
+/// (tests/implicit.rs) kept bouncing: the error counts compression only, so an overshooting warm
+/// start passes after the minimum iterations and pushes the fluid apart; its kinetic energy grew
+/// to 3 % of its potential energy within 1.5 s. From half the last pressure (Ihmsen 2014's IISPH
+/// choice) the same column comes to rest.
+const WARM_DENSITY: Real = 0.5;
+const WARM_DIVERGENCE: Real = 0.5;
+
+impl Dfsph {
+    /// Make the current velocities divergence-free where the fluid would compress:
+    /// L q = −max(D(v), 0), q = p Δt, Δv = G(q).
+    pub fn correct_divergence(
+        &self,
+        sys: &mut PressureSystem,
+        p: &mut Particles,
+        ff: &NeighborList,
+        material_count: usize,
+    ) -> SolveReport {
+        let mut source = std::mem::take(&mut sys.source);
+        sys.divergence(ff, &p.v, &mut source);
+        source
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .zip(sys.neighbor_count.par_iter())
+            .for_each(|(s, &n)| {
+                *s = if n >= MIN_DIVERGENCE_NEIGHBORS {
+                    -s.max(0.0)
+                } else {
+                    0.0
+                }
+            });
+        sys.source = source;
+        let warm = if self.warm_start { WARM_DIVERGENCE } else { 0.0 };
+        let mut q = std::mem::take(&mut p.divergence_warm_start);
+        q.resize(p.len(), 0.0);
+        q.par_iter_mut()
+            .with_min_len(CHUNK)
+            .zip(sys.inv_diag().par_iter())
+            .for_each(|(q, &inv)| *q = if inv > 0.0 { (warm * *q).max(0.0) } else { 0.0 });
+        let js = JacobiSettings {
+            tolerance: self.max_divergence_error,
+            min_iterations: self.divergence_min_iterations,
+            max_iterations: self.divergence_max_iterations,
+            omega: OMEGA,
+        };
+        let report = sys.solve(ff, &p.material, material_count, &mut q, js);
+        p.v.par_iter_mut()
+            .with_min_len(CHUNK)
+            .zip(sys.accel.par_iter())
+            .for_each(|(v, a)| *v += *a);
+        p.divergence_warm_start = q;
+        report
+    }
+
+    /// The constant-density solve on the predicted velocities in `p.v`.
+    pub fn correct_density(
+        &self,
+        sys: &mut PressureSystem,
+        p: &mut Particles,
+        ff: &NeighborList,
+        material_count: usize,
+        dt: Real,
+    ) -> SolveReport {
+        let js = JacobiSettings {
+            tolerance: self.max_density_error,
+            min_iterations: self.min_iterations,
+            max_iterations: self.max_iterations,
+            omega: OMEGA,
+        };
+        let warm = if self.warm_start { WARM_DENSITY } else { 0.0 };
+        correct_density(sys, p, ff, material_count, dt, js, warm)
+    }
+}

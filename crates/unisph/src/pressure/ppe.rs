@@ -1,0 +1,390 @@
+//! The discrete pressure Poisson system shared by DFSPH and IISPH (METHODS.md §6, common pieces).
+//!
+//! Densities are in the volume form, ρ̃_i = ρ_i/ρ₀_i = V_i W(0) + Σ_j V_j W_ij + Σ_b V_b W_ib, which is
+//! a number density of rest volumes and so is robust to density ratios. Taking ρ̃_i = 1 as a
+//! constraint with multipliers λ_i = V_i p_i gives a momentum-conserving pressure acceleration
+//!
+//!   a_i = −(1/ρ₀_i) [ p_i g_i + Σ_j p_j V_j ∇W_ij ],   g_i = Σ_j V_j ∇W_ij + Σ_b V_b ∇W_ib,
+//!
+//! which is METHODS' a_i = −Σ_j V_j (κ_i + (ρ₀_j/ρ₀_i) κ_j) ∇W_ij − Σ_b V_b κ_i ∇W_ib with κ = p/ρ₀.
+//! The rate of change of ρ̃_i under velocities v (walls at rest) is
+//!
+//!   D_i(v) = Σ_j V_j (v_i − v_j)·∇W_ij + Σ_b V_b v_i·∇W_ib = v_i·g_i − Σ_j v_j·V_j ∇W_ij.
+//!
+//! Both solvers solve L q = s with L q = D(G q), G the acceleration above, for a scaled pressure q:
+//! q = p Δt² for the density solve (velocity change Δv = G(q)/Δt) and q = p Δt for the divergence
+//! solve (Δv = G(q)). In these units neither L nor the warm start depends on Δt.
+//!
+//! The pair terms V_j ∇W_ij are evaluated once per step and reused by every iteration.
+
+use rayon::prelude::*;
+
+use crate::boundary::BoundarySet;
+use crate::kernel::Kernel;
+use crate::neighbors::NeighborList;
+use crate::parallel::{SharedMut, CHUNK};
+use crate::particles::Particles;
+use crate::{Real, Vec3};
+
+/// Per-step state of the pressure system, kept between steps only for its allocations.
+#[derive(Default, Clone)]
+pub struct PressureSystem {
+    /// V_j ∇W_ij for each dynamic pair, aligned with the neighbour list's indices.
+    pair_grad: Vec<Vec3>,
+    /// g_i = Σ_j V_j ∇W_ij + Σ_b V_b ∇W_ib.
+    grad_sum: Vec<Vec3>,
+    /// 1 / |L_ii|, the Jacobi preconditioner (METHODS' α_i with the multiphase weights); 0 where
+    /// a particle has too few neighbours for its row to be meaningful.
+    inv_diag: Vec<Real>,
+    /// 1/ρ₀_i.
+    inv_rest_density: Vec<Real>,
+    /// Neighbours (dynamic + boundary) per particle.
+    pub neighbor_count: Vec<u32>,
+    /// Solver scratch: pressure acceleration G q, residual, source.
+    pub(crate) accel: Vec<Vec3>,
+    pub(crate) source: Vec<Real>,
+    unknown: Vec<Real>,
+    next: Vec<Real>,
+}
+
+/// The outcome of one relaxed-Jacobi solve.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveReport {
+    pub iterations: u32,
+    /// Largest, over materials, of the mean compression error (relative to rest density for the
+    /// density solve, per second for the divergence solve).
+    pub error: Real,
+    pub converged: bool,
+}
+
+/// Tolerance, iteration bounds and relaxation of one relaxed-Jacobi solve.
+#[derive(Clone, Copy, Debug)]
+pub struct JacobiSettings {
+    pub tolerance: Real,
+    pub min_iterations: u32,
+    pub max_iterations: u32,
+    pub omega: Real,
+}
+
+impl PressureSystem {
+    /// Evaluate the pair terms, g_i and the diagonal for the current positions.
+    pub fn build<K: Kernel>(
+        &mut self,
+        k: &K,
+        p: &Particles,
+        ff: &NeighborList,
+        fb: &NeighborList,
+        b: &BoundarySet,
+    ) {
+        let n = p.len();
+        let (x, vol, mass) = (&p.x, &p.rest_volume, &p.mass);
+        self.pair_grad.resize(ff.indices.len(), Vec3::ZERO);
+        let pair = SharedMut::new(&mut self.pair_grad);
+        (0..n).into_par_iter().with_min_len(CHUNK).for_each(|i| {
+            let start = ff.offsets[i] as usize;
+            for (k_off, &j) in ff.of(i).iter().enumerate() {
+                let j = j as usize;
+                // SAFETY: particle i writes only its own row of the CSR list.
+                unsafe { pair.write(start + k_off, k.grad(x[i] - x[j]) * vol[j]) };
+            }
+        });
+        let h = k.support();
+        let pair_grad = &self.pair_grad;
+        let rows: Vec<(Vec3, Real, u32)> = (0..n)
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|i| {
+                let row = &pair_grad[ff.offsets[i] as usize..ff.offsets[i + 1] as usize];
+                let mut g = Vec3::ZERO;
+                let mut self_term = 0.0;
+                for (gv, &j) in row.iter().zip(ff.of(i)) {
+                    g += *gv;
+                    self_term += gv.length_squared() / mass[j as usize];
+                }
+                for &bj in fb.of(i) {
+                    let bj = bj as usize;
+                    g += k.grad(x[i] - b.x[bj]) * b.volume[bj];
+                }
+                let rho0 = p.rest_density[i];
+                let diag = g.length_squared() / rho0 + vol[i] * self_term;
+                // |L_ii| of a full neighbourhood is ~1/(ρ₀ h²); far below it the row is empty.
+                let inv = if diag * rho0 * h * h > 1e-6 {
+                    1.0 / diag
+                } else {
+                    0.0
+                };
+                (g, inv, (row.len() + fb.of(i).len()) as u32)
+            })
+            .collect();
+        self.grad_sum.clear();
+        self.grad_sum.extend(rows.iter().map(|r| r.0));
+        self.inv_diag.clear();
+        self.inv_diag.extend(rows.iter().map(|r| r.1));
+        self.neighbor_count.clear();
+        self.neighbor_count.extend(rows.iter().map(|r| r.2));
+        self.inv_rest_density.clear();
+        self.inv_rest_density
+            .par_extend(p.rest_density.par_iter().map(|&r| 1.0 / r));
+        self.accel.resize(n, Vec3::ZERO);
+        self.source.resize(n, 0.0);
+    }
+
+    /// D_i(v) = v_i·g_i − Σ_j v_j·V_j ∇W_ij: the rate of change of ρ̃_i (1/s).
+    #[inline(always)]
+    fn divergence_of(&self, ff: &NeighborList, v: &[Vec3], i: usize) -> Real {
+        let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
+        let mut d = v[i].dot(self.grad_sum[i]);
+        for (gv, &j) in self.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
+            d -= v[j as usize].dot(*gv);
+        }
+        d
+    }
+
+    /// D(v) for every particle.
+    pub fn divergence(&self, ff: &NeighborList, v: &[Vec3], out: &mut Vec<Real>) {
+        out.resize(v.len(), 0.0);
+        out.par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, o)| *o = self.divergence_of(ff, v, i));
+    }
+
+    /// G(q)_i = −(q_i g_i + Σ_j q_j V_j ∇W_ij)/ρ₀_i into `self.accel`.
+    pub fn gradient(&mut self, ff: &NeighborList, q: &[Real]) {
+        let (pair, gs, inv_rho0) = (&self.pair_grad, &self.grad_sum, &self.inv_rest_density);
+        self.accel
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, a)| {
+                let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
+                let mut acc = gs[i] * q[i];
+                for (gv, &j) in pair[s..e].iter().zip(&ff.indices[s..e]) {
+                    acc += *gv * q[j as usize];
+                }
+                *a = -acc * inv_rho0[i];
+            });
+    }
+
+    /// Relaxed Jacobi on L q = s (`self.source`), q ≥ 0 (pressure clamped at zero: free surfaces).
+    ///
+    /// Each iteration evaluates G q, then the residual r = s − D(G q) = 1 − ρ̃_final. The error of a
+    /// material is the mean over its particles of max(−r, 0), compression only (SPlisHSPlasH's
+    /// measure). Expansion under too high a pressure is not counted, so a warm start must not
+    /// overshoot: callers start from half the last pressure (see `dfsph.rs`). The loop stops as soon as
+    /// every material is within tolerance after at least `min_iterations` updates, so the error
+    /// reported is exactly that of the q returned, and `self.accel` holds G q for it.
+    pub fn solve(
+        &mut self,
+        ff: &NeighborList,
+        material: &[u16],
+        material_count: usize,
+        q: &mut [Real],
+        js: JacobiSettings,
+    ) -> SolveReport {
+        let mut counts = vec![0usize; material_count];
+        for &m in material {
+            counts[m as usize] += 1;
+        }
+        let mut next = std::mem::take(&mut self.next);
+        next.resize(q.len(), 0.0);
+        let mut iterations = 0;
+        loop {
+            self.gradient(ff, q);
+            let this = &*self;
+            // Residual, Jacobi update and per-chunk error sums in one pass.
+            let chunk_errors: Vec<Vec<f64>> = next
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .map(|(c, out)| {
+                    let mut err = vec![0.0f64; material_count];
+                    for (o, i) in out.iter_mut().zip(c * CHUNK..) {
+                        let r = this.source[i] - this.divergence_of(ff, &this.accel, i);
+                        err[material[i] as usize] += (-r).max(0.0) as f64;
+                        *o = (q[i] - js.omega * r * this.inv_diag[i]).max(0.0);
+                    }
+                    err
+                })
+                .collect();
+            let mut totals = vec![0.0f64; material_count];
+            for e in &chunk_errors {
+                for (t, v) in totals.iter_mut().zip(e) {
+                    *t += v;
+                }
+            }
+            let error = totals
+                .iter()
+                .zip(&counts)
+                .filter(|(_, &c)| c > 0)
+                .map(|(t, &c)| (t / c as f64) as Real)
+                .fold(0.0, Real::max);
+            let converged = error <= js.tolerance;
+            if (converged && iterations >= js.min_iterations) || iterations >= js.max_iterations
+            {
+                self.next = next;
+                return SolveReport {
+                    iterations,
+                    error,
+                    converged,
+                };
+            }
+            q.copy_from_slice(&next);
+            iterations += 1;
+        }
+    }
+
+    pub fn inv_diag(&self) -> &[Real] {
+        &self.inv_diag
+    }
+
+    /// Bytes held, for memory estimates.
+    pub fn bytes(&self) -> usize {
+        let v = std::mem::size_of::<Vec3>();
+        let r = std::mem::size_of::<Real>();
+        self.pair_grad.capacity() * v
+            + (self.grad_sum.capacity() + self.accel.capacity()) * v
+            + (self.inv_diag.capacity() + self.inv_rest_density.capacity()) * r
+            + (self.source.capacity() + self.next.capacity() + self.unknown.capacity()) * r
+            + self.neighbor_count.capacity() * 4
+    }
+}
+
+/// The constant-density solve both DFSPH and IISPH end with. On entry `p.v` holds the predicted
+/// velocities v* = v + Δt a_nonpressure; on return the pressure-corrected ones. Source
+/// s_i = 1 − ρ̃_i − Δt D_i(v*) (METHODS' ρ̃*), unknown q = p Δt². The warm start is `warm` × the
+/// last step's pressure p (in `p.pressure`), not its q: a fluid at rest needs the same p at any
+/// Δt, while q = p Δt² would be off by (Δt_new/Δt_old)² whenever the step size changes.
+pub fn correct_density(
+    sys: &mut PressureSystem,
+    p: &mut Particles,
+    ff: &NeighborList,
+    material_count: usize,
+    dt: Real,
+    js: JacobiSettings,
+    warm: Real,
+) -> SolveReport {
+    let mut source = std::mem::take(&mut sys.source);
+    sys.divergence(ff, &p.v, &mut source);
+    source
+        .par_iter_mut()
+        .with_min_len(CHUNK)
+        .zip(p.density.par_iter().zip(p.rest_density.par_iter()))
+        .for_each(|(s, (&rho, &rho0))| *s = 1.0 - rho / rho0 - dt * *s);
+    sys.source = source;
+    let mut q = std::mem::take(&mut sys.unknown);
+    q.clear();
+    let dt2 = dt * dt;
+    q.par_extend(
+        p.pressure
+            .par_iter()
+            .zip(sys.inv_diag.par_iter())
+            .map(|(&pr, &inv)| if inv > 0.0 { (warm * pr * dt2).max(0.0) } else { 0.0 }),
+    );
+    let report = sys.solve(ff, &p.material, material_count, &mut q, js);
+    let inv_dt = 1.0 / dt;
+    let inv_dt2 = inv_dt * inv_dt;
+    p.v.par_iter_mut()
+        .with_min_len(CHUNK)
+        .zip(sys.accel.par_iter())
+        .for_each(|(v, a)| *v += *a * inv_dt);
+    p.pressure
+        .par_iter_mut()
+        .with_min_len(CHUNK)
+        .zip(q.par_iter())
+        .for_each(|(pr, &q)| *pr = q * inv_dt2);
+    sys.unknown = q;
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::CubicSpline;
+    use crate::neighbors::CellGrid;
+
+    /// A jittered 8³ lattice of two materials (ρ₀ 1000 and 3000), no walls.
+    fn block() -> (Particles, CubicSpline, Real) {
+        let d = 0.1;
+        let mut p = Particles::default();
+        let mut seed = 1u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        for i in 0..8 {
+            for j in 0..8 {
+                for k in 0..8 {
+                    let x = Vec3::new(i as Real, j as Real, k as Real) * d
+                        + Vec3::new(rnd(), rnd(), rnd()) * (0.2 * d);
+                    let rho0 = if i < 4 { 1000.0 } else { 3000.0 };
+                    p.push(x, Vec3::ZERO, rho0 * d * d * d, rho0, (i >= 4) as u16);
+                }
+            }
+        }
+        (p, CubicSpline::new(2.0 * d), d)
+    }
+
+    fn lists(p: &Particles, h: Real) -> (NeighborList, NeighborList) {
+        let grid = CellGrid::build(&p.x, h);
+        (
+            grid.neighbors(&p.x, h, true),
+            NeighborList {
+                offsets: vec![0; p.len() + 1],
+                indices: vec![],
+            },
+        )
+    }
+
+    fn number_density(p: &Particles, k: &CubicSpline) -> Vec<f64> {
+        (0..p.len())
+            .map(|i| {
+                (0..p.len())
+                    .map(|j| (p.rest_volume[j] * k.value(p.x[i] - p.x[j])) as f64)
+                    .sum()
+            })
+            .collect()
+    }
+
+    // L q = D(G q) is the first-order change of ρ̃ when particles move by G q: the operator the
+    // solvers invert is the linearisation of the constraint they enforce.
+    #[test]
+    fn operator_is_the_linearised_density_change() {
+        let (mut p, k, _) = block();
+        let (ff, fb) = lists(&p, k.support());
+        let mut sys = PressureSystem::default();
+        sys.build(&k, &p, &ff, &fb, &BoundarySet::default());
+        let q: Vec<Real> = (0..p.len()).map(|i| ((i * 7919) % 13) as Real).collect();
+        sys.gradient(&ff, &q);
+        let disp = sys.accel.clone();
+        let mut lq = Vec::new();
+        sys.divergence(&ff, &disp, &mut lq);
+        let before = number_density(&p, &k);
+        let eps = 1e-4 / disp.iter().map(|a| a.length()).fold(0.0, Real::max);
+        for (x, a) in p.x.iter_mut().zip(&disp) {
+            *x += *a * eps;
+        }
+        let after = number_density(&p, &k);
+        let scale = lq.iter().map(|v| v.abs()).fold(0.0, Real::max) as f64;
+        for i in 0..p.len() {
+            let fd = (after[i] - before[i]) / eps as f64;
+            assert!((fd - lq[i] as f64).abs() < 0.02 * scale, "{i}: {fd} vs {}", lq[i]);
+        }
+    }
+
+    // Pressure forces between particles are equal and opposite: Σ m_i (G q)_i = 0.
+    #[test]
+    fn pressure_forces_conserve_momentum_across_density_ratios() {
+        let (p, k, _) = block();
+        let (ff, fb) = lists(&p, k.support());
+        let mut sys = PressureSystem::default();
+        sys.build(&k, &p, &ff, &fb, &BoundarySet::default());
+        let q: Vec<Real> = (0..p.len()).map(|i| 1.0 + (i % 5) as Real).collect();
+        sys.gradient(&ff, &q);
+        let total: Vec3 = (0..p.len()).map(|i| sys.accel[i] * p.mass[i]).sum();
+        let scale: Real = (0..p.len()).map(|i| (sys.accel[i] * p.mass[i]).length()).sum();
+        assert!(total.length() < 1e-5 * scale, "{total} vs {scale}");
+    }
+}
+
