@@ -47,11 +47,15 @@ venv="$here/.venv"
 py=python3
 
 busy_warning() {
-  local load
-  load=$(cut -d' ' -f1 /proc/loadavg)
-  if awk -v l="$load" 'BEGIN { exit !(l > 0.5) }'; then
-    echo "warning: load average $load before the $1 run: other processes share the cores," \
-      "timings are unreliable (OpenMP's spinning barriers suffer most)" >&2
+  # Share of idle CPU time over one second, from /proc/stat (the load average lags by minutes).
+  local a b
+  a=($(head -1 /proc/stat)); sleep 1; b=($(head -1 /proc/stat))
+  local total=0 i
+  for i in 1 2 3 4 5 6 7 8; do total=$((total + b[i] - a[i])); done
+  local idle=$(( 100 * (b[4] + b[5] - a[4] - a[5]) / (total > 0 ? total : 1) ))
+  if [ "$idle" -lt 90 ]; then
+    echo "warning: the CPUs were only $idle % idle just before the $1 run: other processes share" \
+      "the cores, timings are unreliable (OpenMP's spinning barriers suffer most)" >&2
   fi
 }
 

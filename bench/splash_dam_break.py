@@ -132,8 +132,14 @@ def main():
     os.makedirs(out, exist_ok=True)
     scene_path, geo = write_scene(args, out)
 
+    import importlib.metadata
     import numpy as np
     import pysplishsplash as sph
+
+    try:
+        version = importlib.metadata.version("pysplishsplash")
+    except importlib.metadata.PackageNotFoundError:
+        version = "?"
 
     base = sph.Exec.SimulatorBase()
     # useCache=False: sample the walls anew (the cache would land beside the scene, in out/).
@@ -212,7 +218,7 @@ def main():
     # deferred init inside runSimulation), minus the time spent in the callback itself.
     steady = st["t_last"] - st["t_first"] - st["cb"]
     steady_sim = st["sim_last"] - st["sim_first"]
-    print("splash: SPlisHSPlasH %s DFSPH, scene %s" % (getattr(sph, "__version__", "2.x"), scene_path))
+    print("splash: SPlisHSPlasH %s DFSPH (pysplishsplash), scene %s" % (version, scene_path))
     print("splash: settings " + json.dumps({k: round(v, 6) if isinstance(v, float) else v
                                             for k, v in settings.items()}))
     print("splash: fluid lattice %s = %d expected, wall box %s .. %s" % (

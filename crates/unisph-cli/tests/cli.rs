@@ -415,7 +415,7 @@ fn a_blow_up_stops_with_exit_3_and_keeps_written_frames() {
         "blew up at step 1",
         "t = ",
         "particle ",
-        "has speed = 20",
+        "has speed = ",
         "limit 1000 m/s",
         "stay readable",
     ] {

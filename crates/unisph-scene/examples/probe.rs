@@ -22,14 +22,15 @@ fn main() {
             break;
         }
         let p = &w.particles;
-        let (i, v) = p
-            .v
-            .iter()
-            .enumerate()
-            .map(|(i, v)| (i, v.length()))
-            .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+        let (i, v) =
+            p.v.iter()
+                .enumerate()
+                .map(|(i, v)| (i, v.length()))
+                .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
         let s = w.stats;
-        let ke: f64 = (0..p.len()).map(|i| 0.5 * (p.mass[i] * p.v[i].length_squared()) as f64).sum();
+        let ke: f64 = (0..p.len())
+            .map(|i| 0.5 * (p.mass[i] * p.v[i].length_squared()) as f64)
+            .sum();
         let ymean: f64 = p.x.iter().map(|x| x.y as f64).sum::<f64>() / p.len() as f64;
         println!(
             "{:4} t {:.4} dt {:.2e} | ke {ke:.2e} ymean {ymean:.5} | vmax {v:.3} at {:.3?} rho {:.1} p {:.1} | rho it {:?} err {:.2e} | div it {:?}",

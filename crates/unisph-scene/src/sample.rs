@@ -159,7 +159,7 @@ mod tests {
     #[test]
     fn container_walls_are_layers_deep_and_a_spacing_from_the_fluid() {
         let d = 0.1;
-        let walls = box_container([0.0; 3], [1.0; 3], d, 2, None);
+        let walls = box_container([0.0; 3], [1.0; 3], d, d, 2, None);
         // Outer cube of 14³ lattice points minus the inner 10³.
         assert_eq!(walls.len(), 14 * 14 * 14 - 10 * 10 * 10);
         let fluid = fill_box([0.0; 3], [1.0; 3], d);
@@ -172,7 +172,7 @@ mod tests {
             })
             .fold(f64::MAX, f64::min);
         assert!((closest - d).abs() < 1e-9);
-        let open = box_container([0.0; 3], [1.0; 3], d, 2, Some(1));
+        let open = box_container([0.0; 3], [1.0; 3], d, d, 2, Some(1));
         assert!(open.iter().all(|p| p[1] < 1.0));
         assert_eq!(open.len(), 14 * 12 * 14 - 10 * 10 * 10);
     }

@@ -78,9 +78,9 @@ impl Profile {
             for n in nodes {
                 let is_child = match parent {
                     "" => !n.contains('/'),
-                    p => n.strip_prefix(p).is_some_and(|r| {
-                        r.starts_with('/') && !r[1..].contains('/')
-                    }),
+                    p => n
+                        .strip_prefix(p)
+                        .is_some_and(|r| r.starts_with('/') && !r[1..].contains('/')),
                 };
                 if is_child {
                     out.push(n.clone());
@@ -95,7 +95,8 @@ impl Profile {
     /// A tree of stages: total seconds, share of the step, mean per call.
     pub fn report(&self) -> String {
         let total = self.total().as_secs_f64().max(1e-12);
-        let mut s = String::from("stage                          total [s]   share   per call [ms]\n");
+        let mut s =
+            String::from("stage                          total [s]   share   per call [ms]\n");
         for node in self.nodes() {
             let depth = node.matches('/').count();
             let label = node.rsplit('/').next().unwrap_or(&node);
@@ -142,6 +143,9 @@ mod tests {
         // parent, then its children, then the next top-level stage
         assert!(pos("pressure").unwrap() < pos("factors").unwrap());
         assert!(pos("density solve").unwrap() < pos("viscosity").unwrap());
-        assert!(lines[pos("density solve").unwrap()].ends_with("5.000"), "{r}");
+        assert!(
+            lines[pos("density solve").unwrap()].ends_with("5.000"),
+            "{r}"
+        );
     }
 }

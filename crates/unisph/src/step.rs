@@ -10,9 +10,6 @@ use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
 use crate::neighbors::z_order;
 use crate::parallel::{self, CHUNK};
 use crate::pressure::{PressureMethod, SolveReport, StepStats};
-
-/// Halvings of Δt tried when a density solve does not converge.
-const MAX_RETRIES: u32 = 0;
 use crate::profile::Profile;
 use crate::timestep::{tightest, Limit};
 use crate::viscosity::{standard, xsph};
@@ -75,8 +72,13 @@ impl World {
         if implicit {
             prof.time("pressure/factors", || {
                 let nb = &self.neighbors;
-                self.pressure_system
-                    .build(k, &self.particles, &nb.fluid, &nb.boundary, &self.boundary)
+                self.pressure_system.build(
+                    k,
+                    &self.particles,
+                    &nb.fluid,
+                    &nb.boundary,
+                    &self.boundary,
+                )
             });
         }
         if let PressureMethod::Dfsph(d) = &self.settings.pressure {
@@ -98,28 +100,11 @@ impl World {
             let a_max = parallel::max(self.particles.len(), |i| self.particles.a[i].length());
             self.time_step(v_max, a_max, max_dt)
         })?;
-        let (mut dt, limit) = dt;
+        let (dt, limit) = dt;
         self.last_limit = limit;
         if implicit {
-            // A density solve that stops at its iteration limit above tolerance is retried from
-            // the same state with half the step (its error falls roughly with Δt²).
-            self.saved_velocity.clone_from(&self.particles.v);
-            loop {
-                prof.time("integrate", || self.advance_velocity(dt));
-                let report = prof.time("pressure/density solve", || self.density_solve(dt));
-                self.stats.density = report;
-                let failed = report.is_some_and(|r| !r.converged);
-                if !failed
-                    || self.stats.retries >= MAX_RETRIES
-                    || 0.5 * dt < self.settings.time_step.min
-                {
-                    break;
-                }
-                self.particles.v.clone_from(&self.saved_velocity);
-                dt *= 0.5;
-                self.last_limit = dt;
-                self.stats.retries += 1;
-            }
+            prof.time("integrate", || self.advance_velocity(dt));
+            self.stats.density = prof.time("pressure/density solve", || self.density_solve(dt));
         } else {
             prof.time("pressure/state equation and force", || {
                 self.pressure_accelerations(k)
@@ -182,7 +167,6 @@ impl World {
             &nb.boundary,
             &self.boundary,
         );
-
     }
 
     /// The constant-density solve of an implicit method on the predicted velocities in `v`.
@@ -242,12 +226,7 @@ impl World {
     /// and two stability limits away, the frame is reached in two equal steps, so no step is
     /// tiny (an implicit solver corrects the density error of a tiny step with huge velocities).
     /// Returns the step and the stability limit, which bounds the next step's growth.
-    fn time_step(
-        &self,
-        v_max: Real,
-        a_max: Real,
-        max_dt: Real,
-    ) -> Result<(Real, Real), SimError> {
+    fn time_step(&self, v_max: Real, a_max: Real, max_dt: Real) -> Result<(Real, Real), SimError> {
         let s = &self.settings;
         let ts = &s.time_step;
         let (d, h) = (self.spacing(), s.support_radius);

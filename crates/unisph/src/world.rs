@@ -66,7 +66,6 @@ pub struct World {
     pub stats: StepStats,
     pub(crate) pressure_system: PressureSystem,
     pub(crate) scratch: Vec<Vec3>,
-    pub(crate) saved_velocity: Vec<Vec3>,
 }
 
 impl World {
@@ -110,7 +109,6 @@ impl World {
             stats: StepStats::default(),
             pressure_system: PressureSystem::default(),
             scratch: Vec::new(),
-            saved_velocity: Vec::new(),
         })
     }
 
@@ -129,7 +127,13 @@ impl World {
             + 4 * (40 + 15 + 2)      // neighbour lists (indices + offsets)
             + 4 + v + 2 * 12          // grid: order, sorted positions, sort pairs and their buffer
             + v; // scratch velocities
+        let implicit = if self.settings.pressure.is_implicit() {
+            // cached pair gradients, g_i, G q, 1/|L_ii|, 1/ρ₀, source, unknown, next, counts
+            40 * v + 2 * v + 5 * std::mem::size_of::<Real>() + 4
+        } else {
+            0
+        };
         let per_boundary = v + std::mem::size_of::<Real>() + 4 + v + 12;
-        n * per_particle + self.boundary.len() * per_boundary
+        n * (per_particle + implicit) + self.boundary.len() * per_boundary
     }
 }

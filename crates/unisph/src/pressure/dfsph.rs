@@ -80,7 +80,11 @@ impl Dfsph {
                 }
             });
         sys.source = source;
-        let warm = if self.warm_start { WARM_DIVERGENCE } else { 0.0 };
+        let warm = if self.warm_start {
+            WARM_DIVERGENCE
+        } else {
+            0.0
+        };
         let mut q = std::mem::take(&mut p.divergence_warm_start);
         q.resize(p.len(), 0.0);
         q.par_iter_mut()

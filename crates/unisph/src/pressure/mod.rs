@@ -40,8 +40,6 @@ pub struct StepStats {
     pub density: Option<SolveReport>,
     /// The divergence-free solve (DFSPH).
     pub divergence: Option<SolveReport>,
-    /// Times the step was halved because the density solve did not converge.
-    pub retries: u32,
 }
 
 /// Totals of one solve over a run.
@@ -80,8 +78,6 @@ impl SolveTally {
 pub struct RunStats {
     pub density: SolveTally,
     pub divergence: SolveTally,
-    /// Step halvings after unconverged density solves.
-    pub retries: u64,
 }
 
 impl RunStats {
@@ -92,7 +88,6 @@ impl RunStats {
         if let Some(r) = &s.divergence {
             self.divergence.add(r);
         }
-        self.retries += s.retries as u64;
     }
 
     /// Lines for the end-of-run summary; empty for explicit methods.
@@ -108,12 +103,6 @@ impl RunStats {
                 100.0 * d.max_error,
                 d.unconverged
             );
-            if self.retries > 0 {
-                s += &format!(
-                    "  {} step halvings after unconverged density solves\n",
-                    self.retries
-                );
-            }
         }
         let v = &self.divergence;
         if v.solves > 0 {

@@ -219,8 +219,7 @@ impl PressureSystem {
                 .map(|(t, &c)| (t / c as f64) as Real)
                 .fold(0.0, Real::max);
             let converged = error <= js.tolerance;
-            if (converged && iterations >= js.min_iterations) || iterations >= js.max_iterations
-            {
+            if (converged && iterations >= js.min_iterations) || iterations >= js.max_iterations {
                 self.next = next;
                 return SolveReport {
                     iterations,
@@ -278,7 +277,13 @@ pub fn correct_density(
         p.pressure
             .par_iter()
             .zip(sys.inv_diag.par_iter())
-            .map(|(&pr, &inv)| if inv > 0.0 { (warm * pr * dt2).max(0.0) } else { 0.0 }),
+            .map(|(&pr, &inv)| {
+                if inv > 0.0 {
+                    (warm * pr * dt2).max(0.0)
+                } else {
+                    0.0
+                }
+            }),
     );
     let report = sys.solve(ff, &p.material, material_count, &mut q, js);
     let inv_dt = 1.0 / dt;
@@ -369,7 +374,11 @@ mod tests {
         let scale = lq.iter().map(|v| v.abs()).fold(0.0, Real::max) as f64;
         for i in 0..p.len() {
             let fd = (after[i] - before[i]) / eps as f64;
-            assert!((fd - lq[i] as f64).abs() < 0.02 * scale, "{i}: {fd} vs {}", lq[i]);
+            assert!(
+                (fd - lq[i] as f64).abs() < 0.02 * scale,
+                "{i}: {fd} vs {}",
+                lq[i]
+            );
         }
     }
 
@@ -383,8 +392,9 @@ mod tests {
         let q: Vec<Real> = (0..p.len()).map(|i| 1.0 + (i % 5) as Real).collect();
         sys.gradient(&ff, &q);
         let total: Vec3 = (0..p.len()).map(|i| sys.accel[i] * p.mass[i]).sum();
-        let scale: Real = (0..p.len()).map(|i| (sys.accel[i] * p.mass[i]).length()).sum();
+        let scale: Real = (0..p.len())
+            .map(|i| (sys.accel[i] * p.mass[i]).length())
+            .sum();
         assert!(total.length() < 1e-5 * scale, "{total} vs {scale}");
     }
 }
-
