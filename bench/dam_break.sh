@@ -117,7 +117,9 @@ if not (m and w):
 d = re.search(r"density solve: ([0-9.]+) iterations per step \(max (\d+)\), mean error ([0-9.eE+-]+) % \(max ([0-9.eE+-]+) %\), (\d+) steps at the iteration limit", text)
 v = re.search(r"divergence solve: ([0-9.]+) iterations per step", text)
 print(json.dumps({
-    "sim_time": float(m.group(1)), "steps": int(m.group(2)), "wall": float(w.group(1)),
+    # "wall" is printed with 2 decimals; ms per step x steps keeps 5 significant digits.
+    "sim_time": float(m.group(1)), "steps": int(m.group(2)),
+    "wall": float(w.group(2)) * int(m.group(2)) / 1e3,
     "particles": int(w.group(4)),
     "density_iterations": float(d.group(1)) if d else None,
     "mean_error_percent": float(d.group(3)) if d else None,

@@ -68,6 +68,10 @@ impl World {
         self.stats = StepStats::default();
         prof.time("neighbour search", || self.search(k.support()));
         prof.time("density", || self.compute_density(k));
+        let p = &self.particles;
+        self.stats.compression = (parallel::sum(p.len(), |i| {
+            (p.density[i] / p.rest_density[i] - 1.0).max(0.0) as f64
+        }) / p.len().max(1) as f64) as Real;
         let implicit = self.settings.pressure.is_implicit();
         if implicit {
             prof.time("pressure/factors", || {

@@ -42,8 +42,12 @@ impl Default for Dfsph {
     }
 }
 
-/// Relaxation of the Jacobi updates (SPlisHSPlasH and the SPH tutorial use ½).
-const OMEGA: Real = 0.5;
+/// Relaxation of the one-sided Jacobi updates. SPlisHSPlasH's DFSPH (TimeStepDFSPH.cpp, 2.x)
+/// raises κ by the full compression residual times α_i and never lowers it within a solve; its
+/// relaxed, clamped variant (ω = ½, METHODS.md §6.5) is commented out there. Raising only is
+/// stable at ω = 1 (the two-sided update diverges above ω ≈ 0.65 here) and converges in a
+/// fraction of the iterations.
+const OMEGA: Real = 1.0;
 /// Particles with fewer neighbours (dynamic + boundary) take no part in the divergence solve:
 /// deficient surface neighbourhoods otherwise "explode" (METHODS.md §6.5, 3D value).
 const MIN_DIVERGENCE_NEIGHBORS: u32 = 20;
@@ -96,6 +100,7 @@ impl Dfsph {
             min_iterations: self.divergence_min_iterations,
             max_iterations: self.divergence_max_iterations,
             omega: OMEGA,
+            one_sided: true,
         };
         let report = sys.solve(ff, &p.material, material_count, &mut q, js);
         p.v.par_iter_mut()
@@ -120,6 +125,7 @@ impl Dfsph {
             min_iterations: self.min_iterations,
             max_iterations: self.max_iterations,
             omega: OMEGA,
+            one_sided: true,
         };
         let warm = if self.warm_start { WARM_DENSITY } else { 0.0 };
         correct_density(sys, p, ff, material_count, dt, js, warm)

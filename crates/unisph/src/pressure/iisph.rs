@@ -50,6 +50,7 @@ impl Iisph {
             min_iterations: self.min_iterations,
             max_iterations: self.max_iterations,
             omega: self.omega,
+            one_sided: false,
         };
         let warm = if self.warm_start { 0.5 } else { 0.0 };
         correct_density(sys, p, ff, material_count, dt, js, warm)

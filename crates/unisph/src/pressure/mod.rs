@@ -40,6 +40,10 @@ pub struct StepStats {
     pub density: Option<SolveReport>,
     /// The divergence-free solve (DFSPH).
     pub divergence: Option<SolveReport>,
+    /// Mean over particles of max(ρ/ρ₀ − 1, 0) of the densities the step started from: the
+    /// compression the last step actually left (walls included), measured the same way for any
+    /// solver.
+    pub compression: crate::Real,
 }
 
 /// Totals of one solve over a run.
@@ -78,6 +82,9 @@ impl SolveTally {
 pub struct RunStats {
     pub density: SolveTally,
     pub divergence: SolveTally,
+    pub steps: u64,
+    pub compression_sum: f64,
+    pub max_compression: crate::Real,
 }
 
 impl RunStats {
@@ -88,11 +95,23 @@ impl RunStats {
         if let Some(r) = &s.divergence {
             self.divergence.add(r);
         }
+        self.steps += 1;
+        self.compression_sum += s.compression as f64;
+        self.max_compression = self.max_compression.max(s.compression);
     }
 
-    /// Lines for the end-of-run summary; empty for explicit methods.
+    /// Mean of the per-step realised compression.
+    pub fn mean_compression(&self) -> f64 {
+        self.compression_sum / self.steps.max(1) as f64
+    }
+
+    /// Lines for the end-of-run summary.
     pub fn summary(&self) -> String {
-        let mut s = String::new();
+        let mut s = format!(
+            "  realised compression: mean {:.4} % (max {:.4} %) of ρ₀ over steps\n",
+            100.0 * self.mean_compression(),
+            100.0 * self.max_compression
+        );
         let d = &self.density;
         if d.solves > 0 {
             s += &format!(

@@ -64,6 +64,9 @@ pub struct JacobiSettings {
     pub min_iterations: u32,
     pub max_iterations: u32,
     pub omega: Real,
+    /// Raise pressure only where the fluid is compressed (q ← q − ω min(r, 0)/|L_ii|), as
+    /// SPlisHSPlasH's DFSPH does, instead of the two-sided relaxed update clamped at zero.
+    pub one_sided: bool,
 }
 
 impl PressureSystem {
@@ -201,7 +204,8 @@ impl PressureSystem {
                     for (o, i) in out.iter_mut().zip(c * CHUNK..) {
                         let r = this.source[i] - this.divergence_of(ff, &this.accel, i);
                         err[material[i] as usize] += (-r).max(0.0) as f64;
-                        *o = (q[i] - js.omega * r * this.inv_diag[i]).max(0.0);
+                        let step = if js.one_sided { r.min(0.0) } else { r };
+                        *o = (q[i] - js.omega * step * this.inv_diag[i]).max(0.0);
                     }
                     err
                 })
