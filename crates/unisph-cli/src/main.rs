@@ -3,6 +3,7 @@
 //! Exit codes: 0 done, 2 bad input (scene, arguments), 3 the simulation failed.
 
 mod run;
+mod validate;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -49,6 +50,26 @@ enum Command {
     },
     /// Print the JSON Schema of scene files.
     Schema,
+    /// Run a validation case of validation/ and compare it with its reference (no NAME: list).
+    Validate {
+        /// The case (`unisph validate` lists them).
+        name: Option<String>,
+        /// Folder of the cases.
+        #[arg(long, default_value = "validation")]
+        cases: PathBuf,
+        /// Pressure method, overriding the case's (dfsph, iisph, wcsph).
+        #[arg(long)]
+        method: Option<String>,
+        /// Particle radius in m, overriding the case's (coarser runs faster).
+        #[arg(long)]
+        particle_radius: Option<f64>,
+        /// Folder for the CSV and PNG.
+        #[arg(short, long, default_value = "out/validate")]
+        output: PathBuf,
+        /// Worker threads [default: all cores].
+        #[arg(long)]
+        threads: Option<usize>,
+    },
 }
 
 /// Exit code for refused input.
@@ -75,6 +96,28 @@ fn main() -> ExitCode {
             log_steps,
         }),
         Command::Check { scene } => run::check(&scene),
+        Command::Validate {
+            name: None,
+            ..
+        } => {
+            print!("validation cases:\n{}", validate::list());
+            ExitCode::SUCCESS
+        }
+        Command::Validate {
+            name: Some(name),
+            cases,
+            method,
+            particle_radius,
+            output,
+            threads,
+        } => validate::validate(&validate::Options {
+            name,
+            cases,
+            method,
+            particle_radius,
+            output,
+            threads,
+        }),
         Command::Schema => {
             println!("{}", unisph_scene::json_schema());
             ExitCode::SUCCESS
