@@ -153,13 +153,15 @@ const MARTIN_MOYCE: [(f64, f64); 15] = [
 ];
 
 /// A column a = 0.2 m wide, 2a high, 0.1 m deep, against the back wall of a 1.2 m tank;
-/// d = 1 cm (8000 particles).
+/// d = 1 cm (8000 particles). The walls are no-slip, as the experiment's: with free-slip walls
+/// the front runs 13–18 % ahead of Martin & Moyce; with wall viscosity 0.001 / 0.01 / 0.05 m²/s
+/// the worst deviation is 12.8 / 8.6 / 8.4 %, i.e. it saturates once the wall layer sticks.
 fn dam_break(method: &str) -> String {
     format!(
         r#"{{
   "simulation": {{ "particle_radius": 0.005, "end_time": 0.35, "pressure": {{ "method": "{method}", "max_iterations": 1000 }} }},
   "materials": {{ "water": {{ "density": 1000,
-      "viscosity": {{ "method": "standard", "kinematic_viscosity": 1e-5 }} }} }},
+      "viscosity": {{ "method": "standard", "kinematic_viscosity": 1e-5, "boundary_viscosity": 0.01 }} }} }},
   "objects": [
     {{ "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.2, 0.4, 0.1] }},
     {{ "type": "box_container", "min": [0, 0, 0], "max": [1.2, 0.6, 0.1] }}
@@ -187,10 +189,8 @@ fn surge_front(method: &str) {
         worst = worst.max(err.abs());
     }
     eprintln!("{method}: worst {:.1} %, {watch:?}", 100.0 * worst);
-    // Surge front within 20 % of Martin & Moyce 1952 for T ≤ 3. Issue #3 asks for 10 %; at this
-    // resolution the front runs 11–19 % ahead (worst near T ≈ 1.2), so this bounds the present
-    // state and the issue stays open on it.
-    assert!(worst < 0.20, "{method}: worst front deviation {worst}");
+    // Surge front within 10 % of Martin & Moyce 1952 for T ≤ 3 (issue #3).
+    assert!(worst < 0.10, "{method}: worst front deviation {worst}");
 }
 
 #[test]
