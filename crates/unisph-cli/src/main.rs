@@ -96,10 +96,7 @@ fn main() -> ExitCode {
             log_steps,
         }),
         Command::Check { scene } => run::check(&scene),
-        Command::Validate {
-            name: None,
-            ..
-        } => {
+        Command::Validate { name: None, .. } => {
             print!("validation cases:\n{}", validate::list());
             ExitCode::SUCCESS
         }

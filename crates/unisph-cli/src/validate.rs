@@ -22,6 +22,11 @@ pub struct Options {
     pub threads: Option<usize>,
 }
 
+/// Points of a curve: (x, y).
+type Curve = Vec<(f64, f64)>;
+/// Runs the case's world and measures its curve at the reference's x values.
+type Measure = fn(&mut World, &[(f64, f64)]) -> Result<Curve, String>;
+
 /// One validation case.
 struct Case {
     name: &'static str,
@@ -30,7 +35,7 @@ struct Case {
     y_label: &'static str,
     /// Largest accepted relative deviation from the reference.
     tolerance: f64,
-    measure: fn(&mut World, &[(f64, f64)]) -> Result<Vec<(f64, f64)>, String>,
+    measure: Measure,
 }
 
 const CASES: [Case; 2] = [
@@ -68,12 +73,24 @@ pub fn validate(opts: &Options) -> ExitCode {
     let Some(case) = CASES.iter().find(|c| c.name == opts.name) else {
         return fail(
             BAD_INPUT,
-            format!("unknown validation case `{}`; the cases are:\n{}", opts.name, list()),
+            format!(
+                "unknown validation case `{}`; the cases are:\n{}",
+                opts.name,
+                list()
+            ),
         );
     };
     if let Some(n) = opts.threads {
-        if n == 0 || rayon::ThreadPoolBuilder::new().num_threads(n).build_global().is_err() {
-            return fail(BAD_INPUT, "--threads: expected a positive number of threads");
+        if n == 0
+            || rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build_global()
+                .is_err()
+        {
+            return fail(
+                BAD_INPUT,
+                "--threads: expected a positive number of threads",
+            );
         }
     }
     let dir = opts.cases.join(case.name);
@@ -97,7 +114,10 @@ pub fn validate(opts: &Options) -> ExitCode {
         Ok(m) => m,
         Err(e) => return fail(SIM_FAILED, e),
     };
-    println!("  {:>10}  {:>10}  {:>10}  {:>8}", "x", "reference", "measured", "error");
+    println!(
+        "  {:>10}  {:>10}  {:>10}  {:>8}",
+        "x", "reference", "measured", "error"
+    );
     let mut worst: f64 = 0.0;
     for (&(x, r), &(_, m)) in reference.iter().zip(&measured) {
         let err = (m - r) / r;
@@ -115,7 +135,7 @@ pub fn validate(opts: &Options) -> ExitCode {
         return fail(BAD_INPUT, format!("{}: {e}", opts.output.display()));
     }
     let csv = opts.output.join(format!("{}.csv", case.name));
-    let mut text = format!("x,reference,measured\n");
+    let mut text = String::from("x,reference,measured\n");
     for (&(x, r), &(_, m)) in reference.iter().zip(&measured) {
         text += &format!("{x},{r},{m}\n");
     }
@@ -189,14 +209,18 @@ fn run_until(world: &mut World, t_end: f64) -> Result<(), String> {
 
 /// The column's width a and height: the extent of the fluid along x and y at the start.
 fn extent(world: &World, axis: usize) -> f64 {
-    let (lo, hi) = world.particles.x.iter().fold((Real::MAX, Real::MIN), |(lo, hi), x| {
-        (lo.min(x[axis]), hi.max(x[axis]))
-    });
+    let (lo, hi) = world
+        .particles
+        .x
+        .iter()
+        .fold((Real::MAX, Real::MIN), |(lo, hi), x| {
+            (lo.min(x[axis]), hi.max(x[axis]))
+        });
     (hi - lo) as f64 + world.spacing() as f64
 }
 
 /// Front position Z = x_max/a at each reference T; the column stands at x = 0 against the wall.
-fn surge_front(world: &mut World, reference: &[(f64, f64)]) -> Result<Vec<(f64, f64)>, String> {
+fn surge_front(world: &mut World, reference: &[(f64, f64)]) -> Result<Curve, String> {
     let a = extent(world, 0);
     let g = world.settings.gravity.length() as f64;
     let mut out = Vec::with_capacity(reference.len());
@@ -211,13 +235,18 @@ fn surge_front(world: &mut World, reference: &[(f64, f64)]) -> Result<Vec<(f64, 
 /// Settle 2 s, then p / ρ₀ g (H − y) averaged per layer over 5 snapshots in 0.25 s, the depth
 /// counted by the fluid above each particle (as in tests/implicit.rs); particles within two
 /// layers of the side walls left out. Reference rows are the layers (from the top) to report.
-fn hydrostatic(world: &mut World, reference: &[(f64, f64)]) -> Result<Vec<(f64, f64)>, String> {
+fn hydrostatic(world: &mut World, reference: &[(f64, f64)]) -> Result<Curve, String> {
     let d = world.spacing() as f64;
     let (wx, wz) = (extent(world, 0), extent(world, 2));
-    let (x0, z0) = world.particles.x.iter().fold((Real::MAX, Real::MAX), |(a, b), x| {
-        (a.min(x.x), b.min(x.z))
-    });
-    let (cx, cz) = (x0 as f64 - 0.5 * d + 0.5 * wx, z0 as f64 - 0.5 * d + 0.5 * wz);
+    let (x0, z0) = world
+        .particles
+        .x
+        .iter()
+        .fold((Real::MAX, Real::MAX), |(a, b), x| (a.min(x.x), b.min(x.z)));
+    let (cx, cz) = (
+        x0 as f64 - 0.5 * d + 0.5 * wx,
+        z0 as f64 - 0.5 * d + 0.5 * wz,
+    );
     let per_layer = ((wx / d).round() * (wz / d).round()) as usize;
     let g = world.settings.gravity.length() as f64;
     let n = world.particles.len();
@@ -312,7 +341,10 @@ fn plot(
         .label("reference")
         .legend(|(x, y)| Circle::new((x, y), 5, RED.filled()));
     chart
-        .draw_series(LineSeries::new(measured.iter().copied(), BLUE.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            measured.iter().copied(),
+            BLUE.stroke_width(2),
+        ))
         .map_err(|x| e(&x))?
         .label("unisph")
         .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], BLUE.stroke_width(2)));

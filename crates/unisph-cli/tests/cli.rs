@@ -109,6 +109,36 @@ fn malformed_scenes_are_refused_with_their_path() {
             ],
         ),
         (
+            "dfsph_tolerance_zero",
+            variant(
+                r#""method": "wcsph""#,
+                r#""method": "dfsph", "max_density_error": 0"#,
+            ),
+            vec![
+                "simulation.pressure.max_density_error",
+                "expected a percentage in (0, 100], found 0",
+            ],
+        ),
+        (
+            "dfsph_unknown_parameter",
+            variant(
+                r#""method": "wcsph""#,
+                r#""method": "dfsph", "max_eror": 0.1"#,
+            ),
+            vec!["simulation.pressure", "max_eror"],
+        ),
+        (
+            "iisph_iterations_inverted",
+            variant(
+                r#""method": "wcsph""#,
+                r#""method": "iisph", "min_iterations": 5, "max_iterations": 3"#,
+            ),
+            vec![
+                "simulation.pressure.max_iterations",
+                "at least min_iterations (5)",
+            ],
+        ),
+        (
             "unknown_object_type",
             variant(r#""type": "box_container""#, r#""type": "box_contianer""#),
             vec!["objects[1].type", "unknown type `box_contianer`"],
@@ -433,4 +463,44 @@ fn a_blow_up_stops_with_exit_3_and_keeps_written_frames() {
         .into_loaded_piece_data(None)
         .unwrap();
     assert_eq!(piece.points.len(), 3 * 125);
+}
+
+#[test]
+fn validate_lists_cases_refuses_unknown_ones_and_writes_the_curve() {
+    let list = unisph(&["validate"]);
+    let text = String::from_utf8_lossy(&list.stdout);
+    assert!(list.status.success() && text.contains("dam_break") && text.contains("hydrostatic"));
+    let unknown = unisph(&["validate", "nosuch"]);
+    let err = String::from_utf8_lossy(&unknown.stderr);
+    assert_eq!(unknown.status.code(), Some(2), "{err}");
+    assert!(err.contains("unknown validation case `nosuch`") && err.contains("dam_break"));
+    // A coarse run of the Martin & Moyce case (d = 2 cm, 1000 particles): exit 0 (pass) or 1
+    // (above tolerance), a table row per reference point, and the CSV beside the plot.
+    let dir = tempfile::tempdir().unwrap();
+    let cases = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../validation");
+    let out = unisph(&[
+        "validate",
+        "dam_break",
+        "--cases",
+        cases.to_str().unwrap(),
+        "--particle-radius",
+        "0.01",
+        "-o",
+        dir.path().to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(matches!(out.status.code(), Some(0 | 1)), "{stdout}");
+    assert!(stdout.contains("worst deviation"), "{stdout}");
+    let csv = std::fs::read_to_string(dir.path().join("dam_break.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 13);
+    // The reference column is Martin & Moyce's; the front has moved forward and stays in the tank.
+    assert_eq!((rows[0][0], rows[0][1]), (0.41, 1.11));
+    for w in rows.windows(2) {
+        assert!(w[1][2] >= w[0][2] && w[1][2] < 6.0, "{csv}");
+    }
 }

@@ -326,6 +326,12 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         Pressure::Dfsph(s) => {
             let path = "simulation.pressure";
             let (min, max) = iterations(path, "", s.min_iterations, s.max_iterations)?;
+            if !(s.omega > 0.0 && s.omega <= 1.5) {
+                return Err(SceneError::at(
+                    join(path, "omega"),
+                    format!("expected a number in (0, 1.5], found {}", s.omega),
+                ));
+            }
             let (dmin, dmax) = iterations(
                 path,
                 "divergence_",
@@ -343,6 +349,7 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
                 divergence_max_iterations: dmax,
                 divergence_solve: s.divergence_solve,
                 warm_start: s.warm_start,
+                omega: s.omega as Real,
             })
         }
         Pressure::Iisph(s) => {

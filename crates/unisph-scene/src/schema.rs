@@ -285,6 +285,14 @@ pub struct DfsphSpec {
     /// Start each solve from the last step's solution.
     #[serde(default = "yes")]
     pub warm_start: bool,
+    /// Relaxation ω of the one-sided Jacobi update, in (0, 1.5]. 1 as in SPlisHSPlasH; above 1
+    /// converges in fewer iterations but leaves the fluid slightly over-pressured (livelier).
+    #[serde(default = "one")]
+    pub omega: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// IISPH parameters.

@@ -66,7 +66,7 @@ impl World {
         prof: &mut Profile,
     ) -> Result<Real, SimError> {
         self.stats = StepStats::default();
-        prof.time("neighbour search", || self.search(k.support()));
+        self.search(k.support(), prof);
         prof.time("density", || self.compute_density(k));
         let p = &self.particles;
         self.stats.compression = (parallel::sum(p.len(), |i| {
@@ -119,14 +119,18 @@ impl World {
         Ok(dt)
     }
 
-    fn search(&mut self, h: Real) {
+    fn search(&mut self, h: Real, prof: &mut Profile) {
         let nb = &mut self.neighbors;
-        nb.grid.rebuild(&self.particles.x, h);
-        nb.grid
-            .neighbors_into(&self.particles.x, h, true, &mut nb.fluid);
-        self.boundary
-            .grid
-            .neighbors_into(&self.particles.x, h, false, &mut nb.boundary);
+        let x = &self.particles.x;
+        prof.time("neighbour search/grid", || nb.grid.rebuild(x, h));
+        prof.time("neighbour search/fluid", || {
+            nb.grid.neighbors_into(x, h, true, &mut nb.fluid)
+        });
+        prof.time("neighbour search/boundary", || {
+            self.boundary
+                .grid
+                .neighbors_into(x, h, false, &mut nb.boundary)
+        });
     }
 
     /// ρ_i = ρ₀_i (V_i W(0) + Σ_j V_j W_ij + Σ_b V_b W_ib): the volume form, robust to density ratios.

@@ -25,6 +25,8 @@ pub struct Dfsph {
     pub divergence_solve: bool,
     /// Start each solve from the last step's solution (in Δt-free units).
     pub warm_start: bool,
+    /// Relaxation of the one-sided Jacobi update (1 as in SPlisHSPlasH).
+    pub omega: Real,
 }
 
 impl Default for Dfsph {
@@ -38,16 +40,19 @@ impl Default for Dfsph {
             divergence_max_iterations: 100,
             divergence_solve: true,
             warm_start: true,
+            omega: DEFAULT_OMEGA,
         }
     }
 }
 
-/// Relaxation of the one-sided Jacobi updates. SPlisHSPlasH's DFSPH (TimeStepDFSPH.cpp, 2.x)
+/// Default relaxation of the one-sided Jacobi updates. SPlisHSPlasH's DFSPH (TimeStepDFSPH.cpp, 2.x)
 /// raises κ by the full compression residual times α_i and never lowers it within a solve; its
 /// relaxed, clamped variant (ω = ½, METHODS.md §6.5) is commented out there. Raising only is
 /// stable at ω = 1 (the two-sided update diverges above ω ≈ 0.65 here) and converges in a
-/// fraction of the iterations.
-const OMEGA: Real = 1.0;
+/// fraction of the iterations. Over-relaxing trades accuracy for speed: on the 57 660-particle
+/// dam break ω = 1.3 needs 25.6 iterations per step instead of 45.7 (first 0.3 s), but a resting
+/// column keeps 1.7× the kinetic noise, and at ω = 1.6 the dam-break front runs 20 % ahead.
+pub const DEFAULT_OMEGA: Real = 1.0;
 /// Particles with fewer neighbours (dynamic + boundary) take no part in the divergence solve:
 /// deficient surface neighbourhoods otherwise "explode" (METHODS.md §6.5, 3D value).
 const MIN_DIVERGENCE_NEIGHBORS: u32 = 20;
@@ -99,7 +104,7 @@ impl Dfsph {
             tolerance: self.max_divergence_error,
             min_iterations: self.divergence_min_iterations,
             max_iterations: self.divergence_max_iterations,
-            omega: OMEGA,
+            omega: self.omega,
             one_sided: true,
         };
         let report = sys.solve(ff, &p.material, material_count, &mut q, js);
@@ -124,7 +129,7 @@ impl Dfsph {
             tolerance: self.max_density_error,
             min_iterations: self.min_iterations,
             max_iterations: self.max_iterations,
-            omega: OMEGA,
+            omega: self.omega,
             one_sided: true,
         };
         let warm = if self.warm_start { WARM_DENSITY } else { 0.0 };
