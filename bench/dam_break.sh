@@ -116,6 +116,7 @@ if not (m and w):
     sys.exit("could not parse the unisph summary in " + sys.argv[1])
 d = re.search(r"density solve: ([0-9.]+) iterations per step \(max (\d+)\), mean error ([0-9.eE+-]+) % \(max ([0-9.eE+-]+) %\), (\d+) steps at the iteration limit", text)
 v = re.search(r"divergence solve: ([0-9.]+) iterations per step", text)
+c = re.search(r"realised compression: mean ([0-9.eE+-]+) %", text)
 print(json.dumps({
     # "wall" is printed with 2 decimals; ms per step x steps keeps 5 significant digits.
     "sim_time": float(m.group(1)), "steps": int(m.group(2)),
@@ -124,6 +125,7 @@ print(json.dumps({
     "density_iterations": float(d.group(1)) if d else None,
     "mean_error_percent": float(d.group(3)) if d else None,
     "divergence_iterations": float(v.group(1)) if v else None,
+    "mean_compression": float(c.group(1)) / 100 if c else None,
 }))
 EOF
 )
@@ -144,16 +146,15 @@ def fmt(x, f):
 
 print()
 print("%-13s %9s %7s %9s %9s %11s %10s %9s %12s" % (
-    "", "particles", "steps", "wall s", "ms/step", "us/(p step)", "s/sim s", "rho it", "rho err %"))
+    "", "particles", "steps", "wall s", "ms/step", "us/(p step)", "s/sim s", "rho it", "compr. %"))
 per_sim = {}
 for name, r in rows:
     steps, wall, n, t = r["steps"], r["wall"], r["particles"], r["sim_time"]
     per_sim[name] = wall / t
-    if "mean_error_percent" in r:
-        err = r["mean_error_percent"]  # the solver's own mean error at convergence
-    else:
-        c = r.get("mean_compression")  # realized compression read back from the density field
-        err = None if c is None else 100 * c
+    # Realised compression, measured the same way for both: the mean over steps of the mean
+    # over particles of max(rho/rho0 - 1, 0) of the density field each step starts from.
+    c = r.get("mean_compression")
+    err = None if c is None else 100 * c
     print("%-13s %9d %7d %9.3f %9.3f %11.3f %10.3f %9s %12s" % (
         name, n, steps, wall, 1e3 * wall / steps, 1e6 * wall / (steps * n), wall / t,
         fmt(r.get("density_iterations"), "%.2f"), fmt(err, "%.4f")))
@@ -162,7 +163,7 @@ if len(per_sim) == 2:
     print()
     print("ratio SPlisHSPlasH / unisph, wall time per simulated second: %.3f (%s is faster)" % (
         ratio, "unisph" if ratio > 1 else "SPlisHSPlasH"))
-print("(rho err: unisph = its solver's mean error at convergence; SPlisHSPlasH = mean compression"
-      " max(rho/rho0 - 1, 0) of the density field at each step start, boundary included, since"
-      " pysplishsplash does not expose the solver's own error)")
+print("(compr.: realised compression, the mean over steps of the mean over particles of"
+      " max(rho/rho0 - 1, 0) of the density field each step starts from, for both codes;"
+      " SPlisHSPlasH's solver error is not exposed by pysplishsplash)")
 EOF
