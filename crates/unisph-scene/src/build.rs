@@ -255,7 +255,7 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
                     b.min,
                     b.max,
                     d,
-                    rest_gap(sim.kernel, h, d, b.layers),
+                    container_gap(&pressure, sim.kernel, h, d, b.layers),
                     b.layers,
                     b.open_top.then_some(up),
                 );
@@ -474,6 +474,20 @@ fn iterations(path: &str, prefix: &str, min: u32, max: u32) -> Result<(u32, u32)
         ));
     }
     Ok((min, max))
+}
+
+/// The distance between a container's first sample layer and the fluid lattice.
+///
+/// The implicit solvers get the gap at which the lattice starts at rest (Akinci volumes make a
+/// lattice at gap d read 2.6 % too dense, and DFSPH/IISPH correct that in their first step by
+/// shooting the wall layer off). WCSPH keeps gap d: its state equation turns the excess into a
+/// gentle pressure, and its resting column measured closer to ρ₀ g (H − y) with it (worst layer
+/// 4.4 % at gap d against 5.5 % at the rest gap, tests/wcsph.rs).
+fn container_gap(pressure: &Pressure, kernel: KernelName, h: f64, d: f64, layers: u32) -> f64 {
+    match pressure {
+        Pressure::Wcsph(_) => d,
+        Pressure::Dfsph(_) | Pressure::Iisph(_) => rest_gap(kernel, h, d, layers),
+    }
 }
 
 /// The wall gap at which a fluid lattice starts at rest next to a container (Akinci volumes).
