@@ -128,8 +128,9 @@ impl World {
             + 4 + v + 2 * 12          // grid: order, sorted positions, sort pairs and their buffer
             + v; // scratch velocities
         let implicit = if self.settings.pressure.is_implicit() {
-            // cached pair gradients, g_i, G q, 1/|L_ii|, 1/ρ₀, source, unknown, next, counts
-            40 * v + 2 * v + 5 * std::mem::size_of::<Real>() + 4
+            // cached pair scalars, positions, g_i, G q, 1/|L_ii|, 1/ρ₀, source, unknown, next,
+            // counts
+            40 * std::mem::size_of::<Real>() + 3 * v + 5 * std::mem::size_of::<Real>() + 4
         } else {
             0
         };

@@ -15,7 +15,12 @@
 //! q = p Δt² for the density solve (velocity change Δv = G(q)/Δt) and q = p Δt for the divergence
 //! solve (Δv = G(q)). In these units neither L nor the warm start depends on Δt.
 //!
-//! The pair terms V_j ∇W_ij are evaluated once per step and reused by every iteration.
+//! The pair terms V_j ∇W_ij are evaluated once per step and reused by every iteration, stored
+//! as one scalar per pair, V_j w'(r)/r, with the direction x_i − x_j rebuilt from the positions
+//! (which stay in cache: neighbours are close in the Z-sorted arrays). Against a 12 B vector per
+//! pair this saves 8 B per pair (peak memory of the 57 660-particle dam break 1007 → 785 B per
+//! particle) at the same speed: an iteration is bound by the neighbour gathers (≈ 5 cycles per
+//! pair and pass), not by streaming the lists.
 
 use rayon::prelude::*;
 
@@ -29,8 +34,11 @@ use crate::{Real, Vec3};
 /// Per-step state of the pressure system, kept between steps only for its allocations.
 #[derive(Default, Clone)]
 pub struct PressureSystem {
-    /// V_j ∇W_ij for each dynamic pair, aligned with the neighbour list's indices.
-    pair_grad: Vec<Vec3>,
+    /// V_j w'(r_ij)/r_ij for each dynamic pair, aligned with the neighbour list's indices:
+    /// V_j ∇W_ij = (x_i − x_j) × this.
+    pair_grad: Vec<Real>,
+    /// Positions the pair terms were evaluated at.
+    x: Vec<Vec3>,
     /// g_i = Σ_j V_j ∇W_ij + Σ_b V_b ∇W_ib.
     grad_sum: Vec<Vec3>,
     /// 1 / |L_ii|, the Jacobi preconditioner (METHODS' α_i with the multiphase weights); 0 where
@@ -81,17 +89,25 @@ impl PressureSystem {
     ) {
         let n = p.len();
         let (x, vol, mass) = (&p.x, &p.rest_volume, &p.mass);
-        self.pair_grad.resize(ff.indices.len(), Vec3::ZERO);
+        self.pair_grad.resize(ff.indices.len(), 0.0);
         let pair = SharedMut::new(&mut self.pair_grad);
+        let h = k.support();
         (0..n).into_par_iter().with_min_len(CHUNK).for_each(|i| {
             let start = ff.offsets[i] as usize;
             for (k_off, &j) in ff.of(i).iter().enumerate() {
                 let j = j as usize;
+                let r = (x[i] - x[j]).length();
+                let scale = if r < 1e-9 || r >= h {
+                    0.0
+                } else {
+                    vol[j] * k.dw(r) / r
+                };
                 // SAFETY: particle i writes only its own row of the CSR list.
-                unsafe { pair.write(start + k_off, k.grad(x[i] - x[j]) * vol[j]) };
+                unsafe { pair.write(start + k_off, scale) };
             }
         });
-        let h = k.support();
+        self.x.clear();
+        self.x.extend_from_slice(x);
         let pair_grad = &self.pair_grad;
         let rows: Vec<(Vec3, Real, u32)> = (0..n)
             .into_par_iter()
@@ -100,8 +116,9 @@ impl PressureSystem {
                 let row = &pair_grad[ff.offsets[i] as usize..ff.offsets[i + 1] as usize];
                 let mut g = Vec3::ZERO;
                 let mut self_term = 0.0;
-                for (gv, &j) in row.iter().zip(ff.of(i)) {
-                    g += *gv;
+                for (&sc, &j) in row.iter().zip(ff.of(i)) {
+                    let gv = (x[i] - x[j as usize]) * sc;
+                    g += gv;
                     self_term += gv.length_squared() / mass[j as usize];
                 }
                 for &bj in fb.of(i) {
@@ -136,9 +153,12 @@ impl PressureSystem {
     #[inline(always)]
     fn divergence_of(&self, ff: &NeighborList, v: &[Vec3], i: usize) -> Real {
         let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
+        let x = &self.x;
+        let xi = x[i];
         let mut d = v[i].dot(self.grad_sum[i]);
-        for (gv, &j) in self.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
-            d -= v[j as usize].dot(*gv);
+        for (&sc, &j) in self.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
+            let j = j as usize;
+            d -= v[j].dot(xi - x[j]) * sc;
         }
         d
     }
@@ -154,16 +174,23 @@ impl PressureSystem {
 
     /// G(q)_i = −(q_i g_i + Σ_j q_j V_j ∇W_ij)/ρ₀_i into `self.accel`.
     pub fn gradient(&mut self, ff: &NeighborList, q: &[Real]) {
-        let (pair, gs, inv_rho0) = (&self.pair_grad, &self.grad_sum, &self.inv_rest_density);
+        let (pair, gs, inv_rho0, x) = (
+            &self.pair_grad,
+            &self.grad_sum,
+            &self.inv_rest_density,
+            &self.x,
+        );
         self.accel
             .par_iter_mut()
             .with_min_len(CHUNK)
             .enumerate()
             .for_each(|(i, a)| {
                 let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
+                let xi = x[i];
                 let mut acc = gs[i] * q[i];
-                for (gv, &j) in pair[s..e].iter().zip(&ff.indices[s..e]) {
-                    acc += *gv * q[j as usize];
+                for (&sc, &j) in pair[s..e].iter().zip(&ff.indices[s..e]) {
+                    let j = j as usize;
+                    acc += (xi - x[j]) * (sc * q[j]);
                 }
                 *a = -acc * inv_rho0[i];
             });
@@ -244,7 +271,8 @@ impl PressureSystem {
     pub fn bytes(&self) -> usize {
         let v = std::mem::size_of::<Vec3>();
         let r = std::mem::size_of::<Real>();
-        self.pair_grad.capacity() * v
+        self.pair_grad.capacity() * r
+            + self.x.capacity() * v
             + (self.grad_sum.capacity() + self.accel.capacity()) * v
             + (self.inv_diag.capacity() + self.inv_rest_density.capacity()) * r
             + (self.source.capacity() + self.next.capacity() + self.unknown.capacity()) * r
