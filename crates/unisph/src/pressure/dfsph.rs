@@ -75,31 +75,25 @@ impl Dfsph {
         ff: &NeighborList,
         material_count: usize,
     ) -> SolveReport {
-        let mut source = std::mem::take(&mut sys.source);
-        sys.divergence(ff, &p.v, &mut source);
-        source
-            .par_iter_mut()
-            .with_min_len(CHUNK)
-            .zip(sys.neighbor_count.par_iter())
-            .for_each(|(s, &n)| {
-                *s = if n >= MIN_DIVERGENCE_NEIGHBORS {
-                    -s.max(0.0)
-                } else {
-                    0.0
-                }
-            });
-        sys.source = source;
+        let count = std::mem::take(&mut sys.neighbor_count);
+        sys.set_source(ff, &p.v, |i, d| {
+            if count[i] < MIN_DIVERGENCE_NEIGHBORS {
+                0.0
+            } else {
+                -d.max(0.0)
+            }
+        });
+        sys.neighbor_count = count;
         let warm = if self.warm_start {
             WARM_DIVERGENCE
         } else {
             0.0
         };
-        let mut q = std::mem::take(&mut p.divergence_warm_start);
-        q.resize(p.len(), 0.0);
-        q.par_iter_mut()
-            .with_min_len(CHUNK)
-            .zip(sys.inv_diag().par_iter())
-            .for_each(|(q, &inv)| *q = if inv > 0.0 { (warm * *q).max(0.0) } else { 0.0 });
+        // The buffers trade places: last step's solution is read, the new one written into the
+        // system's spare vector, and the old one becomes the spare.
+        let previous = std::mem::take(&mut p.divergence_warm_start);
+        let mut q = std::mem::take(&mut sys.unknown);
+        sys.warm_start(&previous, warm, &mut q);
         let js = JacobiSettings {
             tolerance: self.max_divergence_error,
             min_iterations: self.divergence_min_iterations,
@@ -113,6 +107,7 @@ impl Dfsph {
             .zip(sys.accel.par_iter())
             .for_each(|(v, a)| *v += *a);
         p.divergence_warm_start = q;
+        sys.unknown = previous;
         report
     }
 

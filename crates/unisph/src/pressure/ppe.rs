@@ -51,7 +51,7 @@ pub struct PressureSystem {
     /// Solver scratch: pressure acceleration G q, residual, source.
     pub(crate) accel: Vec<Vec3>,
     pub(crate) source: Vec<Real>,
-    unknown: Vec<Real>,
+    pub(crate) unknown: Vec<Real>,
     next: Vec<Real>,
 }
 
@@ -172,6 +172,34 @@ impl PressureSystem {
             .for_each(|(i, o)| *o = self.divergence_of(ff, v, i));
     }
 
+    /// Set the source s_i = f(i, D_i(v)).
+    pub fn set_source(
+        &mut self,
+        ff: &NeighborList,
+        v: &[Vec3],
+        f: impl Fn(usize, Real) -> Real + Sync,
+    ) {
+        let mut source = std::mem::take(&mut self.source);
+        self.divergence(ff, v, &mut source);
+        source
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, s)| *s = f(i, *s));
+        self.source = source;
+    }
+
+    /// A warm start q_i = max(scale · previous_i, 0), zero where a row is empty.
+    pub fn warm_start(&self, previous: &[Real], scale: Real, q: &mut Vec<Real>) {
+        q.clear();
+        q.par_extend(
+            previous
+                .par_iter()
+                .zip(self.inv_diag.par_iter())
+                .map(|(&x, &inv)| if inv > 0.0 { (scale * x).max(0.0) } else { 0.0 }),
+        );
+    }
+
     /// G(q)_i = −(q_i g_i + Σ_j q_j V_j ∇W_ij)/ρ₀_i into `self.accel`.
     pub fn gradient(&mut self, ff: &NeighborList, q: &[Real]) {
         let (pair, gs, inv_rho0, x) = (
@@ -263,10 +291,6 @@ impl PressureSystem {
         }
     }
 
-    pub fn inv_diag(&self) -> &[Real] {
-        &self.inv_diag
-    }
-
     /// Bytes held, for memory estimates.
     pub fn bytes(&self) -> usize {
         let v = std::mem::size_of::<Vec3>();
@@ -294,29 +318,10 @@ pub fn correct_density(
     js: JacobiSettings,
     warm: Real,
 ) -> SolveReport {
-    let mut source = std::mem::take(&mut sys.source);
-    sys.divergence(ff, &p.v, &mut source);
-    source
-        .par_iter_mut()
-        .with_min_len(CHUNK)
-        .zip(p.density.par_iter().zip(p.rest_density.par_iter()))
-        .for_each(|(s, (&rho, &rho0))| *s = 1.0 - rho / rho0 - dt * *s);
-    sys.source = source;
+    let (density, rest_density) = (&p.density, &p.rest_density);
+    sys.set_source(ff, &p.v, |i, d| 1.0 - density[i] / rest_density[i] - dt * d);
     let mut q = std::mem::take(&mut sys.unknown);
-    q.clear();
-    let dt2 = dt * dt;
-    q.par_extend(
-        p.pressure
-            .par_iter()
-            .zip(sys.inv_diag.par_iter())
-            .map(|(&pr, &inv)| {
-                if inv > 0.0 {
-                    (warm * pr * dt2).max(0.0)
-                } else {
-                    0.0
-                }
-            }),
-    );
+    sys.warm_start(&p.pressure, warm * dt * dt, &mut q);
     let report = sys.solve(ff, &p.material, material_count, &mut q, js);
     let inv_dt = 1.0 / dt;
     let inv_dt2 = inv_dt * inv_dt;
