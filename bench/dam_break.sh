@@ -3,13 +3,17 @@
 #
 #   bench/dam_break.sh [--radius R] [--end-time T] [--threads N] [--build]
 #                      [--splash-only] [--unisph-only] [--kernel cubic|precomputed]
+#                      [--unisph-tolerance PCT]
 #
 # Same geometry for both (scenes/dam_break.json: water block [0,0,0]-[0.5,1,0.48] in a closed
 # box with inner faces [0,0,0]-[2,1.6,0.48]), same fluid lattice (spacing 2r), DFSPH with a mean
 # density error of 0.01 % and a divergence error of 0.1 % per 1 ms step (= 100 %/s), CFL
 # Δt = 0.4·2r/v_max clamped to 5 ms, Akinci 2012 walls, cubic spline, standard viscosity
 # ν = 0.001 m²/s, XSPH 0.02. Neither writes particle data while timed (unisph writes one PLY
-# frame per simulated second with no attributes).
+# frame per simulated second with no attributes). --unisph-tolerance sets unisph's density
+# tolerance alone (in % of rho0), to compare at equal realised compression: at the same 0.01 %
+# unisph realises a slightly larger mean compression than SPlisHSPlasH (its solve stops on the
+# linearised error; the realised one is measured after the nonlinear position update).
 #
 # Makes bench/.venv with pysplishsplash on first use. Prints, for each code: particles, steps,
 # wall seconds, ms per step, µs per particle-step, seconds per simulated second; then the ratio
@@ -25,14 +29,16 @@ build=0
 run_splash=1
 run_unisph=1
 kernel=cubic
+unisph_tolerance=""
 
-usage() { sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
   case "$1" in
     --radius) radius=$2; shift 2 ;;
     --end-time) end_time=$2; shift 2 ;;
     --threads) threads=$2; shift 2 ;;
     --kernel) kernel=$2; shift 2 ;;
+    --unisph-tolerance) unisph_tolerance=$2; shift 2 ;;
     --build) build=1; shift ;;
     --splash-only) run_unisph=0; shift ;;
     --unisph-only) run_splash=0; shift ;;
@@ -95,15 +101,17 @@ if [ "$run_unisph" = 1 ]; then
     (cd "$root" && cargo build --release -p unisph-cli)
   fi
   scene="$out/unisph_dam_break.json"
-  "$py" - "$here/unisph_dam_break.json" "$scene" "$radius" <<'EOF'
+  "$py" - "$here/unisph_dam_break.json" "$scene" "$radius" "$unisph_tolerance" <<'EOF'
 import json, sys
-src, dst, r = sys.argv[1], sys.argv[2], float(sys.argv[3])
+src, dst, r, tol = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
 s = json.load(open(src))
 s["simulation"]["particle_radius"] = r
+if tol:
+    s["simulation"]["pressure"]["max_density_error"] = float(tol)
 json.dump(s, open(dst, "w"), indent=2)
 EOF
   busy_warning unisph
-  echo "== unisph DFSPH: r = $radius m, end time $end_time s, $threads threads"
+  echo "== unisph DFSPH: r = $radius m, end time $end_time s, $threads threads${unisph_tolerance:+, density tolerance $unisph_tolerance %}"
   "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/unisph" \
     >"$out/unisph.log" 2>&1 || { tail -30 "$out/unisph.log" >&2; echo "unisph run failed, log: $out/unisph.log" >&2; exit 1; }
   grep -E '^(done|  wall|  density solve|  divergence solve)' "$out/unisph.log" || true
@@ -148,6 +156,7 @@ print()
 print("%-13s %9s %7s %9s %9s %11s %10s %9s %12s" % (
     "", "particles", "steps", "wall s", "ms/step", "us/(p step)", "s/sim s", "rho it", "compr. %"))
 per_sim = {}
+compression = {}
 for name, r in rows:
     steps, wall, n, t = r["steps"], r["wall"], r["particles"], r["sim_time"]
     per_sim[name] = wall / t
@@ -155,6 +164,7 @@ for name, r in rows:
     # over particles of max(rho/rho0 - 1, 0) of the density field each step starts from.
     c = r.get("mean_compression")
     err = None if c is None else 100 * c
+    compression[name] = err
     print("%-13s %9d %7d %9.3f %9.3f %11.3f %10.3f %9s %12s" % (
         name, n, steps, wall, 1e3 * wall / steps, 1e6 * wall / (steps * n), wall / t,
         fmt(r.get("density_iterations"), "%.2f"), fmt(err, "%.4f")))
@@ -163,6 +173,10 @@ if len(per_sim) == 2:
     print()
     print("ratio SPlisHSPlasH / unisph, wall time per simulated second: %.3f (%s is faster)" % (
         ratio, "unisph" if ratio > 1 else "SPlisHSPlasH"))
+    cs, cu = compression.get("SPlisHSPlasH"), compression.get("unisph")
+    if cs is not None and cu is not None:
+        print("realised compression: unisph %.4f %% %s SPlisHSPlasH %.4f %%" % (
+            cu, "<=" if cu <= cs else "> (not at equal or lower error)", cs))
 print("(compr.: realised compression, the mean over steps of the mean over particles of"
       " max(rho/rho0 - 1, 0) of the density field each step starts from, for both codes;"
       " SPlisHSPlasH's solver error is not exposed by pysplishsplash)")
