@@ -12,6 +12,20 @@ pub enum Attribute {
 }
 
 impl Attribute {
+    /// Every attribute, in the order exports list them.
+    pub const ALL: [Attribute; 5] = [
+        Attribute::Velocity,
+        Attribute::Density,
+        Attribute::Pressure,
+        Attribute::Material,
+        Attribute::Id,
+    ];
+
+    /// The attribute called `name` (as in scene files and exports).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|a| a.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Attribute::Velocity => "velocity",
