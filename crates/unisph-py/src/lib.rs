@@ -1,0 +1,539 @@
+//! `import unisph`: scenes built, stepped and read from Python, particle data as numpy arrays.
+//!
+//! The Python-facing documentation is in the docstrings here and in `python/unisph/_unisph.pyi`.
+//! Every per-particle array is in creation order (row k is the same particle in every call and
+//! every exported frame), whatever order the solver keeps its particles in; arrays are copies.
+
+use std::path::{Path, PathBuf};
+
+use numpy::{PyArray1, PyArray2, PyArrayDescrMethods, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use unisph::pressure::SolveReport;
+use unisph::{Real, Vec3, World};
+use unisph_io::{Attribute, Frame};
+use unisph_scene::{schema, Built};
+
+create_exception!(
+    unisph,
+    SceneError,
+    PyException,
+    "A scene was refused: the message names the file, the JSON path and what was expected."
+);
+create_exception!(
+    unisph,
+    SimulationError,
+    PyException,
+    "The simulation could not go on (it blew up, or its time step collapsed), or a frame could not be written."
+);
+
+fn scene_error(e: unisph_scene::SceneError) -> PyErr {
+    SceneError::new_err(e.to_string())
+}
+
+fn simulation_error(e: unisph::SimError) -> PyErr {
+    SimulationError::new_err(e.to_string())
+}
+
+/// Relative slack on landing exactly on a requested time (steps are f32 in the default build).
+const LANDING: f64 = 1e-6;
+
+/// A scene's world, stepped from Python.
+#[pyclass(module = "unisph")]
+struct Simulation {
+    built: Built,
+    /// Index of the next frame time (k / frame_rate) the run has not reached yet.
+    next_frame: u64,
+}
+
+impl Simulation {
+    fn new(built: Built) -> Self {
+        Self {
+            built,
+            next_frame: 1,
+        }
+    }
+
+    fn world(&self) -> &World {
+        &self.built.world
+    }
+
+    fn frame_interval(&self) -> f64 {
+        1.0 / self.built.config.frame_rate
+    }
+
+    /// Step until `target` (absolute time), the GIL released.
+    fn advance_to(&mut self, py: Python<'_>, target: f64) -> PyResult<()> {
+        let world = &mut self.built.world;
+        py.detach(|| {
+            let slack = LANDING * target.abs().max(1e-3);
+            while world.time < target - slack {
+                world.step((target - world.time) as Real)?;
+            }
+            Ok::<(), unisph::SimError>(())
+        })
+        .map_err(simulation_error)
+    }
+
+    /// Row k = the particle with id k.
+    fn by_id<T: Copy>(&self, values: &[T]) -> Vec<T> {
+        self.world()
+            .particles
+            .index_of_id()
+            .iter()
+            .map(|&i| values[i as usize])
+            .collect()
+    }
+
+    fn vectors<'py>(&self, py: Python<'py>, v: &[Vec3]) -> Bound<'py, PyArray2<Real>> {
+        let rows: Vec<[Real; 3]> = self.by_id(v).iter().map(|x| x.to_array()).collect();
+        let n = rows.len();
+        let flat: Vec<Real> = rows.into_iter().flatten().collect();
+        // The shape matches the data by construction.
+        PyArray1::from_vec(py, flat)
+            .reshape([n, 3])
+            .unwrap_or_else(|_| PyArray2::zeros(py, [n, 3], false))
+    }
+
+    /// Validate an (n, 3) float array and return its rows in creation order.
+    fn read_vectors(&self, name: &str, array: &Bound<'_, PyAny>) -> PyResult<Vec<Vec3>> {
+        let n = self.world().particles.len();
+        let Ok(untyped) = array.cast::<numpy::PyUntypedArray>() else {
+            return Err(PyTypeError::new_err(format!(
+                "{name}: expected a numpy array of shape ({n}, 3) and a float dtype, found {}",
+                array.get_type().name()?
+            )));
+        };
+        let dtype = untyped.dtype();
+        if !(dtype.is_equiv_to(&numpy::dtype::<f32>(array.py()))
+            || dtype.is_equiv_to(&numpy::dtype::<f64>(array.py())))
+        {
+            return Err(PyTypeError::new_err(format!(
+                "{name}: expected dtype float32 or float64, found {}",
+                dtype.str()?
+            )));
+        }
+        if untyped.shape() != [n, 3] {
+            return Err(PyValueError::new_err(format!(
+                "{name}: expected shape ({n}, 3) (one row per particle), found {:?}",
+                untyped.shape()
+            )));
+        }
+        let rows: Vec<[f64; 3]> = if let Ok(a) = array.cast::<PyArray2<f64>>() {
+            let a = a.readonly();
+            a.as_array()
+                .rows()
+                .into_iter()
+                .map(|r| [r[0], r[1], r[2]])
+                .collect()
+        } else {
+            let a = array.cast::<PyArray2<f32>>()?.readonly();
+            a.as_array()
+                .rows()
+                .into_iter()
+                .map(|r| [r[0] as f64, r[1] as f64, r[2] as f64])
+                .collect()
+        };
+        if let Some(k) = rows.iter().position(|r| r.iter().any(|c| !c.is_finite())) {
+            return Err(PyValueError::new_err(format!(
+                "{name}: row {k} is not finite: {:?}",
+                rows[k]
+            )));
+        }
+        Ok(rows
+            .into_iter()
+            .map(|r| Vec3::new(r[0] as Real, r[1] as Real, r[2] as Real))
+            .collect())
+    }
+
+    /// Scatter rows in creation order into the solver's order.
+    fn scatter(
+        &mut self,
+        rows: Vec<Vec3>,
+        field: impl Fn(&mut unisph::particles::Particles) -> &mut Vec<Vec3>,
+    ) {
+        let order = self.built.world.particles.index_of_id();
+        let p = &mut self.built.world.particles;
+        let target = field(p);
+        for (k, r) in rows.into_iter().enumerate() {
+            target[order[k] as usize] = r;
+        }
+    }
+}
+
+fn report_dict<'py>(py: Python<'py>, r: &Option<SolveReport>) -> PyResult<Bound<'py, PyAny>> {
+    match r {
+        None => Ok(py.None().into_bound(py)),
+        Some(r) => {
+            let d = PyDict::new(py);
+            d.set_item("iterations", r.iterations)?;
+            d.set_item("error", r.error)?;
+            d.set_item("converged", r.converged)?;
+            Ok(d.into_any())
+        }
+    }
+}
+
+#[pymethods]
+impl Simulation {
+    /// Load, validate and build a scene file. Raises SceneError naming the file and JSON path.
+    #[staticmethod]
+    fn from_file(path: PathBuf) -> PyResult<Self> {
+        unisph_scene::load(&path)
+            .map(Self::new)
+            .map_err(scene_error)
+    }
+
+    /// Build a scene given as a dict with the layout of a scene file. Relative paths in it (meshes)
+    /// are resolved against `base_dir` (default: the current directory); `name` names exports.
+    #[staticmethod]
+    #[pyo3(signature = (scene, base_dir=None, name="scene"))]
+    fn from_dict(
+        py: Python<'_>,
+        scene: &Bound<'_, PyAny>,
+        base_dir: Option<PathBuf>,
+        name: &str,
+    ) -> PyResult<Self> {
+        if !scene.is_instance_of::<PyDict>() {
+            return Err(PyTypeError::new_err(format!(
+                "scene: expected a dict with the layout of a scene file, found {}",
+                scene.get_type().name()?
+            )));
+        }
+        let text: String = py
+            .import("json")?
+            .call_method1("dumps", (scene,))
+            .and_then(|t| t.extract())
+            .map_err(|e| SceneError::new_err(format!("<dict>: not expressible as JSON: {e}")))?;
+        let parsed = schema::parse(&text).map_err(|e| scene_error(e.in_file("<dict>")))?;
+        let dir = base_dir.unwrap_or_else(|| PathBuf::from("."));
+        unisph_scene::build(&parsed, &dir, name)
+            .map(Self::new)
+            .map_err(|e| scene_error(e.in_file("<dict>")))
+    }
+
+    /// Simulated time (s).
+    #[getter]
+    fn time(&self) -> f64 {
+        self.world().time
+    }
+
+    /// The last step's Δt (s); 0 before the first step.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.world().last_dt as f64
+    }
+
+    /// Steps taken so far.
+    #[getter]
+    fn step_count(&self) -> u64 {
+        self.world().steps
+    }
+
+    /// The scene's end time (s), the default `until` of `run`.
+    #[getter]
+    fn end_time(&self) -> f64 {
+        self.built.config.end_time
+    }
+
+    /// Frames per simulated second (the scene's `simulation.frame_rate`).
+    #[getter]
+    fn frame_rate(&self) -> f64 {
+        self.built.config.frame_rate
+    }
+
+    /// Number of dynamic particles.
+    #[getter]
+    fn particle_count(&self) -> usize {
+        self.world().particles.len()
+    }
+
+    /// Material names; `material[k]` indexes this list.
+    #[getter]
+    fn materials(&self) -> Vec<String> {
+        self.world()
+            .materials
+            .iter()
+            .map(|m| m.name.clone())
+            .collect()
+    }
+
+    /// One adaptive step of at most `max_dt` seconds (default: as large as stability allows).
+    /// Returns the Δt taken. Raises SimulationError if the simulation blows up.
+    #[pyo3(signature = (max_dt=None))]
+    fn step(&mut self, py: Python<'_>, max_dt: Option<f64>) -> PyResult<f64> {
+        let max_dt = match max_dt {
+            None => Real::INFINITY,
+            Some(t) if t.is_finite() && t > 0.0 => t as Real,
+            Some(t) => {
+                return Err(PyValueError::new_err(format!(
+                    "max_dt: expected a positive number of seconds, found {t}"
+                )))
+            }
+        };
+        let world = &mut self.built.world;
+        py.detach(|| world.step(max_dt))
+            .map(|dt| dt as f64)
+            .map_err(simulation_error)
+    }
+
+    /// Advance by `duration` seconds, landing on time + duration exactly.
+    fn advance(&mut self, py: Python<'_>, duration: f64) -> PyResult<()> {
+        if !(duration.is_finite() && duration >= 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "duration: expected a number of seconds ≥ 0, found {duration}"
+            )));
+        }
+        let target = self.world().time + duration;
+        self.advance_to(py, target)?;
+        // Frames passed over are not reported by a later run.
+        let interval = self.frame_interval();
+        while (self.next_frame as f64) * interval <= self.world().time + LANDING * interval {
+            self.next_frame += 1;
+        }
+        Ok(())
+    }
+
+    /// Run until `until` seconds (default: the scene's end time), calling `on_frame(sim, k)` each
+    /// time the run reaches a frame time k / frame_rate (k ≥ 1; the initial state is frame 0 and
+    /// is not reported). With `progress`, a one-line bar is written to sys.stderr. Returns the
+    /// number of frames reported. Exceptions raised by `on_frame` stop the run and propagate.
+    #[pyo3(signature = (until=None, on_frame=None, progress=false))]
+    fn run(
+        slf: &Bound<'_, Self>,
+        until: Option<f64>,
+        on_frame: Option<Bound<'_, PyAny>>,
+        progress: bool,
+    ) -> PyResult<u64> {
+        let py = slf.py();
+        let until = match until {
+            None => slf.borrow().built.config.end_time,
+            Some(t) if t.is_finite() => t,
+            Some(t) => {
+                return Err(PyValueError::new_err(format!(
+                    "until: expected a finite time in seconds, found {t}"
+                )))
+            }
+        };
+        if let Some(f) = &on_frame {
+            if !f.is_callable() {
+                return Err(PyTypeError::new_err(format!(
+                    "on_frame: expected a callable (sim, frame), found {}",
+                    f.get_type().name()?
+                )));
+            }
+        }
+        let (stdout, stderr) = if progress {
+            let sys = py.import("sys")?;
+            (Some(sys.getattr("stdout")?), Some(sys.getattr("stderr")?))
+        } else {
+            (None, None)
+        };
+        let (interval, start) = {
+            let s = slf.borrow();
+            (s.frame_interval(), s.world().time)
+        };
+        let total = ((until - start) / interval + LANDING).floor().max(0.0) as u64;
+        let mut reported = 0u64;
+        let mut last_bar = 0usize;
+        loop {
+            let (frame, frame_time, now) = {
+                let s = slf.borrow();
+                (s.next_frame, s.next_frame as f64 * interval, s.world().time)
+            };
+            if now >= until - LANDING * until.abs().max(1e-3) {
+                break;
+            }
+            let target = frame_time.min(until);
+            slf.borrow_mut().advance_to(py, target)?;
+            py.check_signals()?;
+            let reached = slf.borrow().world().time >= frame_time - LANDING * interval;
+            if !reached {
+                continue;
+            }
+            slf.borrow_mut().next_frame = frame + 1;
+            reported += 1;
+            // The bar stays below whatever on_frame prints: cleared before the call, redrawn after.
+            if let Some(err) = &stderr {
+                err.call_method1("write", (format!("\r{}\r", " ".repeat(last_bar)),))?;
+            }
+            if let Some(f) = &on_frame {
+                f.call1((slf, frame))?;
+            }
+            if let (Some(out), Some(err)) = (&stdout, &stderr) {
+                // What on_frame printed comes first even where both streams share a pipe.
+                out.call_method0("flush")?;
+                let s = slf.borrow();
+                let w = s.world();
+                let done = reported.min(total.max(1));
+                let width = 30usize;
+                let filled = (width as u64 * done / total.max(1)) as usize;
+                let bar = format!(
+                    "[{}{}] frame {done}/{total}  t = {:.4} s, {} steps, dt {:.2e} s",
+                    "#".repeat(filled),
+                    "-".repeat(width - filled),
+                    w.time,
+                    w.steps,
+                    w.last_dt
+                );
+                last_bar = bar.chars().count();
+                err.call_method1("write", (format!("\r{bar}"),))?;
+                err.call_method0("flush")?;
+            }
+        }
+        if let Some(err) = &stderr {
+            err.call_method1("write", ("\n",))?;
+        }
+        Ok(reported)
+    }
+
+    /// Positions (m), shape (n, 3), a copy in creation order. Assign an (n, 3) float array to move
+    /// particles.
+    #[getter]
+    fn get_position<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<Real>> {
+        self.vectors(py, &self.world().particles.x)
+    }
+
+    #[setter]
+    fn set_position(&mut self, value: &Bound<'_, PyAny>) -> PyResult<()> {
+        let rows = self.read_vectors("position", value)?;
+        self.scatter(rows, |p| &mut p.x);
+        Ok(())
+    }
+
+    /// Velocities (m/s), shape (n, 3), a copy in creation order. Assignable like `position`.
+    #[getter]
+    fn get_velocity<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<Real>> {
+        self.vectors(py, &self.world().particles.v)
+    }
+
+    #[setter]
+    fn set_velocity(&mut self, value: &Bound<'_, PyAny>) -> PyResult<()> {
+        let rows = self.read_vectors("velocity", value)?;
+        self.scatter(rows, |p| &mut p.v);
+        Ok(())
+    }
+
+    /// Densities (kg/m³) of the last step, shape (n,), a copy in creation order.
+    #[getter]
+    fn density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<Real>> {
+        PyArray1::from_vec(py, self.by_id(&self.world().particles.density))
+    }
+
+    /// Pressures (Pa) of the last step, shape (n,), a copy in creation order.
+    #[getter]
+    fn pressure<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<Real>> {
+        PyArray1::from_vec(py, self.by_id(&self.world().particles.pressure))
+    }
+
+    /// Material index of each particle (into `materials`), shape (n,), int32.
+    #[getter]
+    fn material<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i32>> {
+        let m: Vec<i32> = self
+            .by_id(&self.world().particles.material)
+            .into_iter()
+            .map(i32::from)
+            .collect();
+        PyArray1::from_vec(py, m)
+    }
+
+    /// Particle masses (kg), shape (n,), a copy in creation order.
+    #[getter]
+    fn mass<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<Real>> {
+        PyArray1::from_vec(py, self.by_id(&self.world().particles.mass))
+    }
+
+    /// The last step's solver statistics: {"density": {...} or None, "divergence": {...} or None,
+    /// "compression": float}. A solve reports "iterations", "error" (mean compression as a
+    /// fraction of rest density; per second for the divergence solve) and "converged".
+    #[getter]
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = &self.world().stats;
+        let d = PyDict::new(py);
+        d.set_item("density", report_dict(py, &s.density)?)?;
+        d.set_item("divergence", report_dict(py, &s.divergence)?)?;
+        d.set_item("compression", s.compression)?;
+        Ok(d)
+    }
+
+    /// Write the current state as one frame: `format` "vtu" or "ply" (default: from the file
+    /// extension), with `attributes` from "velocity", "density", "pressure", "material", "id"
+    /// (default: all). The file is replaced atomically. Raises ValueError for an unknown format or
+    /// attribute, SimulationError if the file cannot be written.
+    #[pyo3(signature = (path, format=None, attributes=None))]
+    fn write_frame(
+        &self,
+        path: PathBuf,
+        format: Option<String>,
+        attributes: Option<Vec<String>>,
+    ) -> PyResult<()> {
+        let format = match format {
+            Some(f) => f,
+            None => extension(&path).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "format: {} has no .vtu or .ply extension; pass format=\"vtu\" or \"ply\"",
+                    path.display()
+                ))
+            })?,
+        };
+        let attrs = match attributes {
+            None => Attribute::ALL.to_vec(),
+            Some(names) => names
+                .iter()
+                .map(|n| {
+                    Attribute::from_name(n).ok_or_else(|| {
+                        PyValueError::new_err(format!(
+                            "attributes: unknown attribute {n:?}; expected some of velocity, density, pressure, material, id"
+                        ))
+                    })
+                })
+                .collect::<PyResult<_>>()?,
+        };
+        let w = self.world();
+        let frame = Frame::from_particles(&w.particles, w.time, &attrs);
+        let written = match format.as_str() {
+            "vtu" => unisph_io::write_vtu(&path, &frame),
+            "ply" => unisph_io::write_ply(&path, &frame),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "format: expected \"vtu\" or \"ply\", found {other:?}"
+                )))
+            }
+        };
+        written.map_err(|e| SimulationError::new_err(format!("{}: {e}", path.display())))
+    }
+
+    fn __repr__(&self) -> String {
+        let w = self.world();
+        format!(
+            "<unisph.Simulation {:?}: {} particles, t = {:.4} s, {} steps>",
+            self.built.config.name,
+            w.particles.len(),
+            w.time,
+            w.steps
+        )
+    }
+}
+
+fn extension(path: &Path) -> Option<String> {
+    let e = path.extension()?.to_str()?.to_ascii_lowercase();
+    (e == "vtu" || e == "ply").then_some(e)
+}
+
+/// The JSON Schema of scene files (a string), as `unisph schema` prints it.
+#[pyfunction]
+fn scene_schema() -> String {
+    unisph_scene::json_schema()
+}
+
+#[pymodule]
+fn _unisph(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Simulation>()?;
+    m.add("SceneError", m.py().get_type::<SceneError>())?;
+    m.add("SimulationError", m.py().get_type::<SimulationError>())?;
+    m.add_function(wrap_pyfunction!(scene_schema, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

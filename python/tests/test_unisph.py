@@ -1,0 +1,277 @@
+"""The Python module against physics and its documented errors (issue #5)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import unisph
+
+
+def column(method="dfsph"):
+    """The Rust test's resting column (crates/unisph-scene/tests/implicit.rs): 10 x 20 x 10
+    particles, d = 2 cm, in a closed 0.2 x 0.6 x 0.2 m box."""
+    return {
+        "simulation": {
+            "particle_radius": 0.01,
+            "end_time": 2.0,
+            "pressure": {"method": method, "max_iterations": 1000},
+        },
+        "materials": {
+            "water": {
+                "density": 1000,
+                "viscosity": {
+                    "method": "standard",
+                    "kinematic_viscosity": 0.001,
+                    "boundary_viscosity": 0.001,
+                },
+            }
+        },
+        "objects": [
+            {"type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.2, 0.4, 0.2]},
+            {"type": "box_container", "min": [0, 0, 0], "max": [0.2, 0.6, 0.2]},
+        ],
+    }
+
+
+def free_block(gravity=(0.0, 0.0, 0.0), end_time=0.1, frame_rate=50):
+    """A 6^3 block with no walls and no gravity: a uniform velocity is an exact solution."""
+    return {
+        "simulation": {
+            "particle_radius": 0.01,
+            "end_time": end_time,
+            "frame_rate": frame_rate,
+            "gravity": list(gravity),
+            "pressure": {"method": "dfsph"},
+        },
+        "materials": {"water": {"density": 1000}},
+        "objects": [
+            {"type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.12, 0.12, 0.12]}
+        ],
+    }
+
+
+@pytest.mark.parametrize("method", ["dfsph", "iisph"])
+def test_hydrostatic_column_from_python(method):
+    # Same settle time, averaging and tolerances as the Rust test: settle 1.5 s, average 5
+    # snapshots over the last 0.25 s; layers are ranked by height, 100 particles each, the
+    # particles within two layers of the side walls left out; expected ρ₀ g (H − y) in integral
+    # form, g m (r + ½) / A with r particles above.
+    sim = unisph.Simulation.from_dict(column(method))
+    sim.advance(1.75)
+    n = sim.particle_count
+    layers = n // 100
+    ratio, count = np.zeros(layers), np.zeros(layers)
+    for _ in range(5):
+        sim.advance(0.05)
+        x, p, m = sim.position, sim.pressure, sim.mass
+        rank = np.empty(n, dtype=int)
+        rank[np.argsort(-x[:, 1], kind="stable")] = np.arange(n)
+        inner = (np.abs(x[:, 0] - 0.1) < 0.06) & (np.abs(x[:, 2] - 0.1) < 0.06)
+        expected = 9.81 * m * (rank + 0.5) / (0.2 * 0.2)
+        np.add.at(ratio, rank[inner] // 100, p[inner] / expected[inner])
+        np.add.at(count, rank[inner] // 100, 1)
+    r = ratio / count
+    bulk = r[2 : layers - 2]
+    floor = r[layers - 2 :]
+    assert np.max(np.abs(bulk - 1)) < 0.06, (method, r)
+    assert np.all((floor > 0.8) & (floor < 1.7)), (method, floor)
+    s = sim.stats["density"]
+    assert s["converged"] and s["error"] <= 1e-4
+
+
+def test_numpy_round_trip_uniform_translation():
+    # With no walls and no gravity a uniform velocity field is pressure- and viscosity-free:
+    # after the step every particle has the velocity we set and moved by v dt.
+    sim = unisph.Simulation.from_dict(free_block())
+    x0 = sim.position.astype(np.float64)
+    v = np.tile([0.5, -0.25, 0.125], (sim.particle_count, 1))
+    sim.velocity = v
+    np.testing.assert_allclose(sim.velocity, v, rtol=0, atol=1e-7)
+    dt = sim.step()
+    assert dt > 0 and sim.step_count == 1 and math.isclose(sim.time, dt, rel_tol=1e-6)
+    np.testing.assert_allclose(sim.velocity, v, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(sim.position, x0 + v * dt, rtol=0, atol=1e-6)
+    # Positions round-trip too (float32 accepted), in creation order.
+    moved = (x0 + [1.0, 0.0, 0.0]).astype(np.float32)
+    sim.position = moved
+    np.testing.assert_array_equal(sim.position, moved)
+    assert sim.density.shape == (sim.particle_count,)
+    assert sim.material.dtype == np.int32 and set(sim.material) == {0}
+    assert sim.materials == ["water"]
+
+
+def test_on_frame_is_called_once_per_frame():
+    sim = unisph.Simulation.from_dict(free_block(gravity=(0, -9.81, 0), end_time=0.1, frame_rate=50))
+    calls = []
+    reported = sim.run(on_frame=lambda s, k: calls.append((k, s.time)))
+    assert reported == 5
+    assert [k for k, _ in calls] == [1, 2, 3, 4, 5]
+    for k, t in calls:
+        assert abs(t - k / 50) < 1e-6
+    assert abs(sim.time - 0.1) < 1e-6
+    # Nothing left to run: no further call.
+    assert sim.run(on_frame=lambda s, k: calls.append(k)) == 0 and len(calls) == 5
+
+
+def test_on_frame_exceptions_propagate():
+    sim = unisph.Simulation.from_dict(free_block())
+
+    def boom(s, k):
+        raise RuntimeError(f"stop at {k}")
+
+    with pytest.raises(RuntimeError, match="stop at 1"):
+        sim.run(on_frame=boom)
+    assert abs(sim.time - 0.02) < 1e-6
+
+
+def test_progress_bar_goes_to_stderr(capsys):
+    sim = unisph.Simulation.from_dict(free_block(end_time=0.04))
+    sim.run(progress=True)
+    err = capsys.readouterr().err
+    assert "frame 2/2" in err
+
+
+def test_wrong_shape_is_a_value_error():
+    sim = unisph.Simulation.from_dict(free_block())
+    n = sim.particle_count
+    with pytest.raises(ValueError, match=rf"velocity: expected shape \({n}, 3\)"):
+        sim.velocity = np.zeros((n, 2))
+    with pytest.raises(ValueError, match="position: expected shape"):
+        sim.position = np.zeros((n + 1, 3))
+    with pytest.raises(ValueError, match="row 3 is not finite"):
+        v = np.zeros((n, 3))
+        v[3, 1] = np.nan
+        sim.velocity = v
+
+
+def test_wrong_dtype_is_a_type_error():
+    sim = unisph.Simulation.from_dict(free_block())
+    n = sim.particle_count
+    with pytest.raises(TypeError, match="velocity: expected dtype float32 or float64"):
+        sim.velocity = np.zeros((n, 3), dtype=np.int64)
+    with pytest.raises(TypeError, match="expected a numpy array"):
+        sim.velocity = [[0.0, 0.0, 0.0]] * n
+
+
+def test_bad_scene_dict_is_a_scene_error():
+    scene = column()
+    scene["materials"]["water"]["density"] = -5
+    with pytest.raises(unisph.SceneError, match=r"<dict>: materials\.water\.density: expected a positive"):
+        unisph.Simulation.from_dict(scene)
+    scene = column()
+    scene["simulation"]["particle_radus"] = 0.01
+    with pytest.raises(unisph.SceneError, match="particle_radus"):
+        unisph.Simulation.from_dict(scene)
+    with pytest.raises(TypeError, match="scene: expected a dict"):
+        unisph.Simulation.from_dict([1, 2, 3])
+    with pytest.raises(unisph.SceneError, match="not expressible as JSON"):
+        unisph.Simulation.from_dict({"simulation": object()})
+
+
+def test_unknown_method_is_a_scene_error():
+    scene = column(method="pcisph")
+    with pytest.raises(unisph.SceneError, match="simulation.pressure"):
+        unisph.Simulation.from_dict(scene)
+
+
+def test_missing_file_is_a_scene_error(tmp_path):
+    with pytest.raises(unisph.SceneError, match="cannot read the scene file"):
+        unisph.Simulation.from_file(tmp_path / "nope.json")
+
+
+def test_blow_up_is_a_simulation_error():
+    sim = unisph.Simulation.from_dict(free_block())
+    sim.velocity = np.full((sim.particle_count, 3), 2.0e3)
+    with pytest.raises(unisph.SimulationError, match="blew up|collapsed"):
+        sim.step()
+
+
+def test_bad_arguments_are_value_or_type_errors():
+    sim = unisph.Simulation.from_dict(free_block())
+    with pytest.raises(ValueError, match="max_dt"):
+        sim.step(max_dt=-1.0)
+    with pytest.raises(ValueError, match="duration"):
+        sim.advance(-0.1)
+    with pytest.raises(TypeError, match="on_frame: expected a callable"):
+        sim.run(on_frame=3)
+
+
+def test_write_frame_formats(tmp_path):
+    sim = unisph.Simulation.from_dict(free_block())
+    sim.write_frame(tmp_path / "a.ply", attributes=["velocity", "pressure"])
+    head = (tmp_path / "a.ply").read_bytes()[:400].decode("latin-1")
+    assert head.startswith("ply") and f"element vertex {sim.particle_count}" in head
+    assert "property float pressure" in head or "pressure" in head
+    sim.write_frame(tmp_path / "b.vtu")
+    assert b"<VTKFile" in (tmp_path / "b.vtu").read_bytes()[:200]
+    with pytest.raises(ValueError, match="format"):
+        sim.write_frame(tmp_path / "c.xyz")
+    with pytest.raises(ValueError, match="unknown attribute"):
+        sim.write_frame(tmp_path / "d.ply", attributes=["colour"])
+    with pytest.raises(unisph.SimulationError):
+        sim.write_frame(tmp_path / "missing" / "e.ply")
+
+
+def test_readme_example_runs_as_written(tmp_path, monkeypatch):
+    # The README's Python block, executed from the repository root (its scene path is relative to
+    # it); the frame it writes goes to a temporary folder.
+    import pathlib
+    import re
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    text = (root / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    assert len([l for l in block.splitlines() if l.strip()]) <= 10, "the README example grew"
+    monkeypatch.chdir(root)
+    code = block.replace('"frame.ply"', repr(str(tmp_path / "frame.ply")))
+    exec(compile(code, "README.md", "exec"), {})
+    assert (tmp_path / "frame.ply").stat().st_size > 0
+
+
+def test_stepping_releases_the_gil():
+    # A Python thread keeps counting while the main thread is inside advance(): it could not if
+    # the step held the GIL.
+    import threading
+
+    sim = unisph.Simulation.from_dict(column())
+    ticks = []
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            ticks.append(1)
+
+    t = threading.Thread(target=count)
+    t.start()
+    try:
+        before = len(ticks)
+        sim.advance(0.05)
+        during = len(ticks) - before
+    finally:
+        stop.set()
+        t.join()
+    assert sim.step_count > 5
+    assert during > 1000, during
+
+
+def test_scene_errors_read_as_the_cli_prints_them(tmp_path):
+    # `unisph check` prints "error: <message>" for a refused scene; the exception carries the
+    # same message. The binary is the one `cargo test --release` built (CI runs that first).
+    import pathlib
+    import subprocess
+
+    exe = pathlib.Path(__file__).resolve().parents[2] / "target" / "release" / "unisph"
+    if not exe.exists():
+        pytest.skip(f"{exe} not built (cargo build --release -p unisph-cli)")
+    scene = column()
+    scene["objects"][0]["max"] = [0.2, 0.4]
+    path = tmp_path / "bad.json"
+    import json
+
+    path.write_text(json.dumps(scene))
+    out = subprocess.run([str(exe), "check", str(path)], capture_output=True, text=True)
+    assert out.returncode == 2
+    with pytest.raises(unisph.SceneError) as e:
+        unisph.Simulation.from_file(path)
+    assert out.stderr.strip() == f"error: {e.value}"

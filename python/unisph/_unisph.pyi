@@ -1,0 +1,111 @@
+"""Type stubs of the native module (crates/unisph-py)."""
+
+import os
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+class SceneError(Exception):
+    """A scene was refused; the message names the file (``<dict>`` for from_dict), the JSON path
+    and what was expected, exactly as ``unisph run`` prints it."""
+
+class SimulationError(Exception):
+    """The simulation could not go on (blow-up, collapsed time step) or a frame could not be
+    written."""
+
+def scene_schema() -> str:
+    """The JSON Schema of scene files, as ``unisph schema`` prints it."""
+
+class Simulation:
+    @staticmethod
+    def from_file(path: Union[str, os.PathLike[str]]) -> "Simulation":
+        """Load, validate and build a scene file. Raises SceneError."""
+    @staticmethod
+    def from_dict(
+        scene: Mapping[str, Any],
+        base_dir: Optional[Union[str, os.PathLike[str]]] = None,
+        name: str = "scene",
+    ) -> "Simulation":
+        """Build a scene given as a dict with a scene file's layout. Raises TypeError if `scene`
+        is not a dict, SceneError if it is refused. Relative paths resolve against `base_dir`."""
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+    @property
+    def dt(self) -> float:
+        """The last step's Δt (s); 0 before the first step."""
+    @property
+    def step_count(self) -> int:
+        """Steps taken so far."""
+    @property
+    def end_time(self) -> float:
+        """The scene's end time (s), the default `until` of run()."""
+    @property
+    def frame_rate(self) -> float:
+        """Frames per simulated second."""
+    @property
+    def particle_count(self) -> int:
+        """Number of dynamic particles n."""
+    @property
+    def materials(self) -> list[str]:
+        """Material names; `material[k]` indexes this list."""
+
+    def step(self, max_dt: Optional[float] = None) -> float:
+        """One adaptive step of at most `max_dt` s; returns Δt. Raises SimulationError, or
+        ValueError for a non-positive `max_dt`."""
+    def advance(self, duration: float) -> None:
+        """Advance by `duration` s exactly. Raises SimulationError, or ValueError if negative."""
+    def run(
+        self,
+        until: Optional[float] = None,
+        on_frame: Optional[Callable[["Simulation", int], Any]] = None,
+        progress: bool = False,
+    ) -> int:
+        """Run until `until` s (default end_time), calling on_frame(sim, k) once at each frame
+        time k / frame_rate reached (k ≥ 1). Returns the number of frames reported. With
+        `progress`, a one-line bar on sys.stderr. Raises SimulationError; TypeError if on_frame
+        is not callable; exceptions from on_frame propagate."""
+
+    @property
+    def position(self) -> npt.NDArray[np.float32]:
+        """(n, 3) positions (m), a copy in creation order."""
+    @position.setter
+    def position(self, value: npt.ArrayLike) -> None:
+        """Set from an (n, 3) float32/float64 array: ValueError for a wrong shape or non-finite
+        values, TypeError for another dtype or a non-array."""
+    @property
+    def velocity(self) -> npt.NDArray[np.float32]:
+        """(n, 3) velocities (m/s), a copy in creation order."""
+    @velocity.setter
+    def velocity(self, value: npt.ArrayLike) -> None:
+        """Set like `position`."""
+    @property
+    def density(self) -> npt.NDArray[np.float32]:
+        """(n,) densities (kg/m³) of the last step."""
+    @property
+    def pressure(self) -> npt.NDArray[np.float32]:
+        """(n,) pressures (Pa) of the last step."""
+    @property
+    def material(self) -> npt.NDArray[np.int32]:
+        """(n,) material indices into `materials`."""
+    @property
+    def mass(self) -> npt.NDArray[np.float32]:
+        """(n,) masses (kg)."""
+    @property
+    def stats(self) -> dict[str, Any]:
+        """The last step's solver statistics: "density" and "divergence" (None or a dict of
+        "iterations", "error", "converged") and "compression" (realised mean compression)."""
+
+    def write_frame(
+        self,
+        path: Union[str, os.PathLike[str]],
+        format: Optional[str] = None,
+        attributes: Optional[Sequence[str]] = None,
+    ) -> None:
+        """Write one frame: "vtu" or "ply" (default from the extension), attributes from
+        velocity, density, pressure, material, id (default all). ValueError for an unknown
+        format or attribute, SimulationError if the file cannot be written."""
