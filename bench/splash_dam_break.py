@@ -126,6 +126,9 @@ def main():
     )
     ap.add_argument("--no-density-error", action="store_true",
                     help="skip the per-step density read-back (numpy) in the step callback")
+    ap.add_argument("--dump", metavar="FILE.npz",
+                    help="at the end, save every scalar and vector particle field of the fluid "
+                    "(position, density, 'p / rho^2', ...) to FILE.npz, in SPlisHSPlasH's particle order")
     args = ap.parse_args()
 
     out = os.path.abspath(args.out)
@@ -211,6 +214,20 @@ def main():
                   if v.name == "SimStep") / 1e3
     counts = {k: (v.sum, v.numberOfCalls) for k, v in sph.Utilities.Counting.m_averageCounts.items()}
     nb = sum(sim.getBoundaryModel(i).numberOfParticles() for i in range(sim.numberOfBoundaryModels()))
+    if args.dump:
+        fields = {}
+        for k in range(fm.numberOfFields()):
+            fld = fm.getField(k)
+            width = {0: 1, 1: 3}.get(int(fld.type), None)
+            if width is None:
+                continue
+            try:
+                buf = np.frombuffer(fm.getFieldBuffer(fld.name), dtype=np.float32, count=n * width)
+            except Exception:  # fields of other types (ids, ints) are left out
+                continue
+            fields[fld.name] = buf.reshape(n, width) if width == 3 else buf.copy()
+        np.savez(args.dump, **fields)
+        print("splash: dumped fields %s to %s" % (sorted(fields), args.dump))
     base.cleanup()
 
     steps = st["steps"]
