@@ -275,3 +275,33 @@ def test_scene_errors_read_as_the_cli_prints_them(tmp_path):
     with pytest.raises(unisph.SceneError) as e:
         unisph.Simulation.from_file(path)
     assert out.stderr.strip() == f"error: {e.value}"
+
+
+def small_dam_break():
+    return {
+        "simulation": {"particle_radius": 0.01, "end_time": 0.3, "pressure": {"method": "dfsph"}},
+        "materials": {"water": {"density": 1000, "viscosity": {"method": "standard", "kinematic_viscosity": 0.001}}},
+        "objects": [
+            {"type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.1, 0.2, 0.1]},
+            {"type": "box_container", "min": [0, 0, 0], "max": [0.4, 0.3, 0.1]},
+        ],
+    }
+
+
+def test_results_do_not_depend_on_the_number_of_threads():
+    # A dam break stepped on pools of 1 and 3 threads of the simulations' own: the same steps
+    # and bit-identical particles.
+    runs = []
+    for n in (1, 3):
+        sim = unisph.Simulation.from_dict(small_dam_break(), threads=n)
+        assert sim.threads == n
+        sim.advance(0.15)
+        runs.append((sim.step_count, sim.position, sim.velocity, sim.pressure))
+    (s1, x1, v1, p1), (s3, x3, v3, p3) = runs
+    assert s1 == s3 and s1 > 20
+    assert np.array_equal(x1, x3) and np.array_equal(v1, v3) and np.array_equal(p1, p3)
+    assert np.abs(v1).max() > 0.5  # the column did collapse
+    for bad in (0, -2):
+        with pytest.raises(ValueError, match="threads: expected a positive number"):
+            unisph.Simulation.from_dict(small_dam_break(), threads=bad)
+    assert unisph.Simulation.from_dict(small_dam_break()).threads is None

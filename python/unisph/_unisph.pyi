@@ -21,17 +21,25 @@ def scene_schema() -> str:
 
 class Simulation:
     @staticmethod
-    def from_file(path: Union[str, os.PathLike[str]]) -> "Simulation":
-        """Load, validate and build a scene file. Raises SceneError."""
+    def from_file(
+        path: Union[str, os.PathLike[str]], threads: Optional[int] = None
+    ) -> "Simulation":
+        """Load, validate and build a scene file. Raises SceneError. `threads`: step on a pool
+        of that many threads of this simulation's own (default: rayon's global pool, all
+        cores); results do not depend on it. ValueError unless positive."""
     @staticmethod
     def from_dict(
         scene: Mapping[str, Any],
         base_dir: Optional[Union[str, os.PathLike[str]]] = None,
         name: str = "scene",
+        threads: Optional[int] = None,
     ) -> "Simulation":
         """Build a scene given as a dict with a scene file's layout. Raises TypeError if `scene`
         is not a dict, SceneError if it is refused. Relative paths resolve against `base_dir`."""
 
+    @property
+    def threads(self) -> Optional[int]:
+        """Threads of this simulation's own pool, or None (rayon's global pool)."""
     @property
     def time(self) -> float:
         """Simulated time (s)."""

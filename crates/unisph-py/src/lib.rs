@@ -5,6 +5,7 @@
 //! every exported frame), whatever order the solver keeps its particles in; arrays are copies.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use numpy::{PyArray1, PyArray2, PyArrayDescrMethods, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::create_exception;
@@ -46,14 +47,43 @@ struct Simulation {
     built: Built,
     /// Index of the next frame time (k / frame_rate) the run has not reached yet.
     next_frame: u64,
+    /// A thread pool of this simulation's own (`threads=`), or rayon's global one.
+    pool: Option<Arc<rayon::ThreadPool>>,
 }
 
 impl Simulation {
-    fn new(built: Built) -> Self {
-        Self {
+    fn new(built: Built, threads: Option<i64>) -> PyResult<Self> {
+        let pool = match threads {
+            None => None,
+            Some(n) if n <= 0 => {
+                return Err(PyValueError::new_err(format!(
+                    "threads: expected a positive number of threads, found {n}"
+                )))
+            }
+            Some(n) => Some(Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n as usize)
+                    .build()
+                    .map_err(|e| SimulationError::new_err(format!("threads: {e}")))?,
+            )),
+        };
+        Ok(Self {
             built,
             next_frame: 1,
-        }
+            pool,
+        })
+    }
+
+    /// Run `f` on this simulation's pool (or the global one), the GIL released.
+    fn detached<R: Send>(
+        py: Python<'_>,
+        pool: &Option<Arc<rayon::ThreadPool>>,
+        f: impl FnOnce() -> R + Send,
+    ) -> R {
+        py.detach(|| match pool {
+            Some(p) => p.install(f),
+            None => f(),
+        })
     }
 
     fn world(&self) -> &World {
@@ -67,7 +97,7 @@ impl Simulation {
     /// Step until `target` (absolute time), the GIL released.
     fn advance_to(&mut self, py: Python<'_>, target: f64) -> PyResult<()> {
         let world = &mut self.built.world;
-        py.detach(|| {
+        Self::detached(py, &self.pool, || {
             let slack = LANDING * target.abs().max(1e-3);
             while world.time < target - slack {
                 world.step((target - world.time) as Real)?;
@@ -179,22 +209,25 @@ fn report_dict<'py>(py: Python<'py>, r: &Option<SolveReport>) -> PyResult<Bound<
 #[pymethods]
 impl Simulation {
     /// Load, validate and build a scene file. Raises SceneError naming the file and JSON path.
+    /// `threads`: step on a pool of that many threads of this simulation's own (default: all
+    /// cores, shared). Results do not depend on it.
     #[staticmethod]
-    fn from_file(path: PathBuf) -> PyResult<Self> {
-        unisph_scene::load(&path)
-            .map(Self::new)
-            .map_err(scene_error)
+    #[pyo3(signature = (path, threads=None))]
+    fn from_file(path: PathBuf, threads: Option<i64>) -> PyResult<Self> {
+        let built = unisph_scene::load(&path).map_err(scene_error)?;
+        Self::new(built, threads)
     }
 
     /// Build a scene given as a dict with the layout of a scene file. Relative paths in it (meshes)
     /// are resolved against `base_dir` (default: the current directory); `name` names exports.
     #[staticmethod]
-    #[pyo3(signature = (scene, base_dir=None, name="scene"))]
+    #[pyo3(signature = (scene, base_dir=None, name="scene", threads=None))]
     fn from_dict(
         py: Python<'_>,
         scene: &Bound<'_, PyAny>,
         base_dir: Option<PathBuf>,
         name: &str,
+        threads: Option<i64>,
     ) -> PyResult<Self> {
         if !scene.is_instance_of::<PyDict>() {
             return Err(PyTypeError::new_err(format!(
@@ -209,9 +242,15 @@ impl Simulation {
             .map_err(|e| SceneError::new_err(format!("<dict>: not expressible as JSON: {e}")))?;
         let parsed = schema::parse(&text).map_err(|e| scene_error(e.in_file("<dict>")))?;
         let dir = base_dir.unwrap_or_else(|| PathBuf::from("."));
-        unisph_scene::build(&parsed, &dir, name)
-            .map(Self::new)
-            .map_err(|e| scene_error(e.in_file("<dict>")))
+        let built = unisph_scene::build(&parsed, &dir, name)
+            .map_err(|e| scene_error(e.in_file("<dict>")))?;
+        Self::new(built, threads)
+    }
+
+    /// Threads of this simulation's own pool, or None for rayon's global pool (all cores).
+    #[getter]
+    fn threads(&self) -> Option<usize> {
+        self.pool.as_ref().map(|p| p.current_num_threads())
     }
 
     /// Simulated time (s).
@@ -274,7 +313,7 @@ impl Simulation {
             }
         };
         let world = &mut self.built.world;
-        py.detach(|| world.step(max_dt))
+        Self::detached(py, &self.pool, || world.step(max_dt))
             .map(|dt| dt as f64)
             .map_err(simulation_error)
     }
