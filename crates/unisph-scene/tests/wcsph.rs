@@ -2,15 +2,13 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::Path;
 
+use common::scene;
 use unisph::{Real, World};
-use unisph_scene::{build, schema, Built};
-
-fn scene(text: &str) -> Built {
-    let s = schema::parse(text).unwrap_or_else(|e| panic!("{e}"));
-    build(&s, Path::new("."), "test").unwrap_or_else(|e| panic!("{e}"))
-}
+use unisph_scene::{build, schema};
 
 fn run_until(world: &mut World, t_end: f64) {
     while world.time < t_end - 1e-9 {
@@ -55,17 +53,7 @@ fn water_column_at_rest_is_hydrostatic() {
     let (mut ratio, mut count) = (vec![0.0; layers], vec![0usize; layers]);
     for s in 0..20 {
         run_until(w, 1.75 + 0.0125 * (s + 1) as f64);
-        let p = &w.particles;
-        let mut by_height: Vec<usize> = (0..n).collect();
-        by_height.sort_by(|&a, &b| p.x[b].y.total_cmp(&p.x[a].y));
-        for (rank, &i) in by_height.iter().enumerate() {
-            let x = p.x[i];
-            if (x.x - 0.1).abs() < 0.06 && (x.z - 0.1).abs() < 0.06 {
-                let expected = g * p.mass[i] * (rank as Real + 0.5) / area;
-                ratio[rank / per_layer] += p.pressure[i] / expected;
-                count[rank / per_layer] += 1;
-            }
-        }
+        common::add_layer_ratios(&w.particles, g, area, per_layer, &mut ratio, &mut count);
     }
     // Every layer below the top two.
     let mut worst: Real = 0.0;

@@ -1,0 +1,40 @@
+//! Helpers shared by the physics tests.
+
+#![allow(dead_code)]
+
+use std::path::Path;
+
+use unisph::particles::Particles;
+use unisph::Real;
+use unisph_scene::{build, schema, Built};
+
+/// Parse and build a scene given as JSON text, panicking with the scene error.
+pub fn scene(text: &str) -> Built {
+    let s = schema::parse(text).unwrap_or_else(|e| panic!("{e}"));
+    build(&s, Path::new("."), "test").unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// One snapshot of the resting-column measure: particles ranked by height (top first) form
+/// layers of `per_layer`; for those away from the side walls of the 0.2 × 0.2 m column (within
+/// 0.06 m of its axis, i.e. two layers in from each wall, METHODS.md §6) add p_i over the
+/// integral-form hydrostatic pressure g m_i (r_i + ½)/A, r_i the number of particles above, to
+/// `ratio[layer]`, and count them in `count[layer]`.
+pub fn add_layer_ratios(
+    p: &Particles,
+    g: Real,
+    area: Real,
+    per_layer: usize,
+    ratio: &mut [Real],
+    count: &mut [usize],
+) {
+    let mut by_height: Vec<usize> = (0..p.len()).collect();
+    by_height.sort_by(|&a, &b| p.x[b].y.total_cmp(&p.x[a].y));
+    for (rank, &i) in by_height.iter().enumerate() {
+        let x = p.x[i];
+        if (x.x - 0.1).abs() < 0.06 && (x.z - 0.1).abs() < 0.06 {
+            let expected = g * p.mass[i] * (rank as Real + 0.5) / area;
+            ratio[rank / per_layer] += p.pressure[i] / expected;
+            count[rank / per_layer] += 1;
+        }
+    }
+}
