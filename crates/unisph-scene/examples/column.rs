@@ -3,8 +3,10 @@
 //! above, as a share of the weight, over 40 steps) and per layer (ranked by height) the mean height,
 //! ρ/ρ₀, p/ρ₀g(H − y) in integral form and the vertical and horizontal gradient normalisations
 //! N = −Σ V_j r_ij ∂W (1 in a full neighbourhood), for the particles away from the side walls.
-//! Assumes the cubic spline.
-//! `cargo run --release -p unisph-scene --example column -- scene.json [settle_s] [area] [per_layer]`
+//! Assumes the cubic spline. With `out.csv`, it also writes every particle's position, ρ/ρ₀, the
+//! pressure averaged over the sampled steps, mass and velocity (for analyses by position, e.g. by
+//! distance from the side walls); `samples` is the number of steps sampled (40).
+//! `cargo run --release -p unisph-scene --example column -- scene.json [settle_s] [area] [per_layer] [out.csv] [samples]`
 use unisph::Real;
 
 fn main() {
@@ -23,10 +25,14 @@ fn main() {
     let h = w.settings.support_radius;
     let k = unisph::kernel::CubicSpline::new(h);
     let (mut floor_f, mut side_f, mut weight, mut ke) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    let samples = 40;
+    let samples: usize = args.get(6).and_then(|s| s.parse().ok()).unwrap_or(40);
+    let mut pavg = vec![0.0f64; w.particles.len()];
     for _ in 0..samples {
         w.step(1.0).unwrap_or_else(|e| panic!("{e}"));
         let p = &w.particles;
+        for (a, pr) in pavg.iter_mut().zip(&p.pressure) {
+            *a += *pr as f64 / samples as f64;
+        }
         for i in 0..p.len() {
             let mut gb = unisph::Vec3::ZERO;
             for (bx, bv) in w.boundary.x.iter().zip(&w.boundary.volume) {
@@ -52,6 +58,28 @@ fn main() {
         ke / samples as f64
     );
     let p = &w.particles;
+    if let Some(out) = args.get(5) {
+        let mut text = String::from("x,y,z,rho,p,m,vx,vy,vz\n");
+        for (i, pa) in pavg.iter().enumerate() {
+            let x = p.x[i];
+            text += &format!(
+                "{},{},{},{},{},{},{},{},{}\n",
+                x.x,
+                x.y,
+                x.z,
+                p.density[i] / p.rest_density[i],
+                pa,
+                p.mass[i],
+                p.v[i].x,
+                p.v[i].y,
+                p.v[i].z
+            );
+        }
+        if let Err(e) = std::fs::write(out, text) {
+            eprintln!("{out}: {e}");
+            std::process::exit(1);
+        }
+    }
     let n = p.len();
     let layers = n / per_layer;
     let side = area.sqrt();

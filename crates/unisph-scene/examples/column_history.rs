@@ -1,0 +1,77 @@
+//! Developer probe: the resting column's top layers over time. Every 0.1 s it prints the mean
+//! density iterations per step, the kinetic energy, and for the six top layers (ranked by
+//! height, 900 particles each) the mean of p / ρ₀g(H − y) in integral form over ten snapshots
+//! 10 ms apart, for the particles more than 4 cm from the side walls (the measure of
+//! tests/implicit.rs) and for the central 60 % of the section.
+//! Assumes the 0.6 × 0.6 m² column of tests/implicit.rs (d = 2 cm).
+//! `cargo run --release -p unisph-scene --example column_history -- scene.json [end_s]`
+use unisph::Real;
+
+const LAYERS: usize = 6;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let Some(path) = args.get(1) else {
+        eprintln!("usage: column_history SCENE [END_S]");
+        std::process::exit(2);
+    };
+    let t_end: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    let mut b = unisph_scene::load(std::path::Path::new(path)).unwrap_or_else(|e| {
+        eprintln!("{e}");
+        std::process::exit(2);
+    });
+    let w = &mut b.world;
+    let (g, side, per_layer) = (9.81 as Real, 0.6 as Real, 900usize);
+    let (area, half) = (side * side, side / 2.0);
+    // [region][layer]: (sum of ratios, count); region 0 the test's, 1 the centre.
+    let mut acc = [[(0.0 as Real, 0usize); LAYERS]; 2];
+    let (mut t_next, mut snapshots, mut iterations, mut steps) = (0.01, 0, 0u64, 0u64);
+    while w.time < t_end - 1e-9 {
+        w.step((t_next - w.time) as Real)
+            .unwrap_or_else(|e| panic!("{e}"));
+        iterations += w.stats.density.map_or(0, |r| r.iterations as u64);
+        steps += 1;
+        if w.time < t_next - 1e-9 {
+            continue;
+        }
+        t_next += 0.01;
+        let p = &w.particles;
+        let mut by_height: Vec<usize> = (0..p.len()).collect();
+        by_height.sort_by(|&a, &b| p.x[b].y.total_cmp(&p.x[a].y));
+        for (rank, &i) in by_height.iter().take(LAYERS * per_layer).enumerate() {
+            let x = p.x[i];
+            let ratio = p.pressure[i] / (g * p.mass[i] * (rank as Real + 0.5) / area);
+            let (dx, dz) = ((x.x - half).abs(), (x.z - half).abs());
+            let regions = [
+                dx < half - 0.04 && dz < half - 0.04,
+                dx < 0.3 * side && dz < 0.3 * side,
+            ];
+            for (a, inside) in acc.iter_mut().zip(regions) {
+                if inside {
+                    a[rank / per_layer].0 += ratio;
+                    a[rank / per_layer].1 += 1;
+                }
+            }
+        }
+        snapshots += 1;
+        if snapshots % 10 == 0 {
+            let ke: f64 = (0..p.len())
+                .map(|i| 0.5 * (p.mass[i] * p.v[i].length_squared()) as f64)
+                .sum();
+            print!(
+                "t {:.2} it/step {:.1} ke {ke:.2e} |",
+                w.time,
+                iterations as f64 / steps as f64
+            );
+            for (name, a) in ["", " | centre"].iter().zip(acc.iter_mut()) {
+                print!("{name}");
+                for l in a.iter_mut() {
+                    print!(" {:.4}", l.0 / l.1.max(1) as Real);
+                    *l = (0.0, 0);
+                }
+            }
+            println!();
+            (iterations, steps) = (0, 0);
+        }
+    }
+}
