@@ -140,6 +140,52 @@ fn wendland_column_stays_bounded(method: &str) {
     assert!(vmax < 0.5, "{method}: v_max {vmax}");
 }
 
+/// Water falling 5 cm onto an OBJ floor (one layer of Akinci samples, 0.4 × 0.4 m) raised to
+/// y = 0.3 m inside a container. The container's side walls cross the floor's edge, and their
+/// lattice samples next to it are compressed by the boundary alone (ρ̃_b ≈ 1.17): no fluid motion
+/// can relieve them, so they take no part in the solve. While they still counted in the wall
+/// rows' error, every density solve ran into its iteration limit (100, error 1.8 %); now
+/// `run_until` asserts convergence below the tolerance at every step. The floor holds the water
+/// (WCSPH's version is in tests/wcsph.rs).
+fn rests_on_a_mesh_floor(method: &str) {
+    let text = format!(
+        r#"{{
+      "simulation": {{ "particle_radius": 0.0125, "end_time": 0.6, "pressure": {{ "method": "{method}", "max_iterations": 1000 }} }},
+      "materials": {{ "water": {{ "density": 1000,
+          "viscosity": {{ "method": "standard", "kinematic_viscosity": 0.005 }} }} }},
+      "objects": [
+        {{ "type": "fluid_block", "material": "water", "min": [0, 0.35, 0], "max": [0.4, 0.55, 0.4] }},
+        {{ "type": "box_container", "min": [0, 0, 0], "max": [0.4, 0.8, 0.4] }},
+        {{ "type": "mesh_wall", "path": "meshes/floor.obj", "translation": [0, 0.3, 0] }}
+      ]
+    }}"#
+    );
+    let mut b = common::scene_with_meshes(&text);
+    let mut watch = Watch::default();
+    run_until(&mut b.world, 0.6, &mut watch);
+    let p = &b.world.particles;
+    let lowest = p.x.iter().map(|x| x.y).fold(Real::MAX, Real::min);
+    let vmax = p.v.iter().map(|v| v.length()).fold(0.0, Real::max);
+    eprintln!("{method}: lowest particle {lowest:.4} m, v_max {vmax:.3} m/s, {watch:?}");
+    // Resting on the floor: the lowest layer stays above the samples (y = 0.3 m) by about d.
+    assert!(
+        lowest > 0.3 && lowest < 0.3 + 2.0 * 0.025,
+        "{method}: lowest particle at y = {lowest}"
+    );
+    // Settling after the 5 cm drop (impact speed 1 m/s).
+    assert!(vmax < 0.3, "{method}: v_max {vmax} m/s after 0.6 s");
+}
+
+#[test]
+fn dfsph_rests_on_a_mesh_floor() {
+    rests_on_a_mesh_floor(METHODS[0]);
+}
+
+#[test]
+fn iisph_rests_on_a_mesh_floor() {
+    rests_on_a_mesh_floor(METHODS[1]);
+}
+
 #[test]
 fn dfsph_wendland_column_stays_bounded() {
     wendland_column_stays_bounded(METHODS[0]);

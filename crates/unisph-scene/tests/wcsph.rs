@@ -8,7 +8,6 @@ use std::path::Path;
 
 use common::scene;
 use unisph::{Real, World};
-use unisph_scene::{build, schema};
 
 fn run_until(world: &mut World, t_end: f64) {
     while world.time < t_end - 1e-9 {
@@ -136,9 +135,7 @@ fn fluid_rests_on_an_obj_mesh_wall() {
         { "type": "mesh_wall", "path": "meshes/floor.obj", "translation": [0, 0.3, 0] }
       ]
     }"#;
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes");
-    let s = schema::parse(text).unwrap();
-    let mut b = build(&s, &dir, "mesh_floor").unwrap_or_else(|e| panic!("{e}"));
+    let mut b = common::scene_with_meshes(text);
     // The container's walls plus ≈ (0.4 / d + 1)² floor samples.
     let walls =
         unisph_scene::sample::box_container([0.0; 3], [0.4, 0.8, 0.4], 0.025, 0.025, 2, None).len();

@@ -14,6 +14,13 @@ pub fn scene(text: &str) -> Built {
     build(&s, Path::new("."), "test").unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// Like `scene`, with mesh paths relative to the repository's `scenes/` folder.
+pub fn scene_with_meshes(text: &str) -> Built {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes");
+    let s = schema::parse(text).unwrap_or_else(|e| panic!("{e}"));
+    build(&s, &dir, "test").unwrap_or_else(|e| panic!("{e}"))
+}
+
 /// One snapshot of the resting-column measure: particles ranked by height (top first) form
 /// layers of `per_layer`; for those away from the side walls of the square column of cross-section
 /// `area` with a corner at the origin (more than 0.04 m, two layers of d = 2 cm, in from each

@@ -541,26 +541,37 @@ impl PressureSystem {
     }
 
     /// Residual and one-sided Jacobi update of the wall rows into their `next`; returns their
-    /// mean compression.
+    /// mean compression. Rows left out of the solve (`inv_diag` 0: samples that the boundary
+    /// alone compresses, where a mesh wall crosses the container) neither count nor move: no
+    /// fluid motion can relieve them, and counting them kept every solve at its iteration limit.
     fn wall_update(&mut self, omega: Real) -> Real {
         let w = &mut self.wall;
         let mut next = std::mem::take(&mut w.next);
         let (wr, x, accel) = (&*w, &self.x, &self.accel);
-        let partial: Vec<f64> = next
+        let partial: Vec<(f64, usize)> = next
             .par_chunks_mut(CHUNK)
             .enumerate()
             .map(|(c, out)| {
-                let mut e = 0.0f64;
+                let (mut e, mut rows) = (0.0f64, 0usize);
                 for (o, r) in out.iter_mut().zip(c * CHUNK..) {
+                    let inv = wr.inv_diag[r];
+                    if inv == 0.0 {
+                        *o = 0.0;
+                        continue;
+                    }
                     let res = wr.source[r] - wr.divergence_of(x, accel, r);
                     e += (-res).max(0.0) as f64;
-                    *o = (wr.q[r] - omega * res.min(0.0) * wr.inv_diag[r]).max(0.0);
+                    rows += 1;
+                    *o = (wr.q[r] - omega * res.min(0.0) * inv).max(0.0);
                 }
-                e
+                (e, rows)
             })
             .collect();
         w.next = next;
-        (partial.iter().sum::<f64>() / w.len().max(1) as f64) as Real
+        let (e, rows) = partial
+            .iter()
+            .fold((0.0f64, 0usize), |a, p| (a.0 + p.0, a.1 + p.1));
+        (e / rows.max(1) as f64) as Real
     }
 
     /// Bytes held, for memory estimates.
