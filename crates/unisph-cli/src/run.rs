@@ -38,6 +38,12 @@ pub fn check(scene: &Path) -> ExitCode {
     for (name, n, m) in &s.materials {
         println!("    {name:<16}  {n} particles, mass {m:.6e} kg");
     }
+    if s.left_out > 0 {
+        println!(
+            "    left out           {} (they would start compressed against a wall or other fluid)",
+            s.left_out
+        );
+    }
     println!("  boundary particles  {}", s.boundary_particles);
     println!("  spacing d           {} m", s.spacing);
     println!("  support radius h    {} m", s.support_radius);
@@ -162,6 +168,12 @@ pub fn run(opts: &Options) -> ExitCode {
         Ok(b) => b,
         Err(code) => return code,
     };
+    if built.summary.left_out > 0 {
+        println!(
+            "note: {} fluid particles left out: they would start more than 1 % compressed against a wall or other fluid",
+            built.summary.left_out
+        );
+    }
     if let Some(t) = opts.end_time {
         if !(t.is_finite() && t > 0.0) {
             return fail(

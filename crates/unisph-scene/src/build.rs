@@ -35,7 +35,19 @@ pub struct Summary {
     pub support_radius: f64,
     pub spacing: f64,
     pub pressure: String,
+    /// Fluid particles left out because they would start compressed (see `START_OVERLAP`).
+    pub left_out: usize,
 }
+
+/// Under the implicit solvers, fluid particles that would start more than this much above the
+/// density of a full lattice neighbourhood (fluid placed against a mesh wall, or overlapping
+/// fluid blocks) are left out: the solver pushes such a particle out within the first step, and
+/// the flow that makes room stays in the fluid (a block filling an OBJ box at a gap d from its
+/// one-layer walls started 6.4 % compressed along them and blew up at step 4). Box containers'
+/// lattice walls and lattice-aligned blocks start at exactly the lattice density. WCSPH is left
+/// as it is: its own box walls start the fluid beside them 4.7 % compressed, which its equation of
+/// state absorbs over its small steps.
+pub const START_OVERLAP: Real = 0.01;
 
 /// A scene made ready to run.
 pub struct Built {
@@ -417,20 +429,42 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         max_speed: max_speed as Real,
     };
     let boundary_particles = boundary.len() + lattice_walls.len();
+    let mut world = World::new(
+        settings,
+        materials.clone(),
+        particles,
+        boundary,
+        lattice_walls,
+    )
+    .map_err(|e| SceneError::at("", e.to_string()))?;
+    let mut left_out = 0;
+    if implicit {
+        let out = world.start_overlaps(START_OVERLAP);
+        for (i, _) in out.iter().enumerate().filter(|(_, &o)| o) {
+            counts[world.particles.material[i] as usize] -= 1;
+            left_out += 1;
+        }
+        if left_out > 0 && left_out == world.particles.len() {
+            return Err(SceneError::at(
+                "objects",
+                "every fluid particle would start compressed against a wall or other fluid: none is left",
+            ));
+        }
+        world.leave_out(&out);
+    }
     let summary = Summary {
         materials: materials
             .iter()
             .zip(&counts)
             .map(|(m, &n)| (m.name.clone(), n, m.density as f64 * d * d * d))
             .collect(),
-        fluid_particles: particles.len(),
+        fluid_particles: world.particles.len(),
         boundary_particles,
         support_radius: h,
         spacing: d,
         pressure: pressure_desc,
+        left_out,
     };
-    let world = World::new(settings, materials, particles, boundary, lattice_walls)
-        .map_err(|e| SceneError::at("", e.to_string()))?;
     let config = RunConfig {
         name: name.to_string(),
         end_time,

@@ -10,7 +10,7 @@ pub mod obj;
 pub mod sample;
 pub mod schema;
 
-pub use build::{build, Built, RunConfig, Summary};
+pub use build::{build, Built, RunConfig, Summary, START_OVERLAP};
 pub use error::SceneError;
 pub use schema::Scene;
 

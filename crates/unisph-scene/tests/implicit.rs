@@ -186,6 +186,93 @@ fn iisph_rests_on_a_mesh_floor() {
     rests_on_a_mesh_floor(METHODS[1]);
 }
 
+/// Water filling a closed OBJ box (one layer of Akinci samples on each face) from wall to wall:
+/// the particles next to the faces sit r from the samples and would start 55 % compressed
+/// (6.4 % at a gap of d), which threw the water up at 4 m/s in the first step and blew it up at
+/// step 3. The builder leaves out what would start more than 1 % compressed; the rest settles.
+fn fills_a_mesh_box(method: &str) {
+    let text = format!(
+        r#"{{
+      "simulation": {{ "particle_radius": 0.01, "end_time": 1.0, "pressure": {{ "method": "{method}", "max_iterations": 1000 }} }},
+      "materials": {{ "water": {{ "density": 1000,
+          "viscosity": {{ "method": "standard", "kinematic_viscosity": 0.001 }} }} }},
+      "objects": [
+        {{ "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.3, 0.2, 0.3] }},
+        {{ "type": "mesh_wall", "path": "meshes/unit_box.obj", "scale": 0.3 }}
+      ]
+    }}"#
+    );
+    let mut b = common::scene_with_meshes(&text);
+    let (left, kept) = (b.summary.left_out, b.summary.fluid_particles);
+    // 15 × 10 × 15 particles; those along the five wetted faces overlap them.
+    assert_eq!(left + kept, 2250);
+    assert!(left > 0, "{method}: nothing left out");
+    // What is left starts within the 1 % (a second pass finds nothing to leave out).
+    let again = b.world.start_overlaps(unisph_scene::START_OVERLAP);
+    assert!(
+        !again.iter().any(|&o| o),
+        "{method}: a second pass still finds overlaps"
+    );
+    let mut watch = Watch::default();
+    run_until(&mut b.world, 1.0, &mut watch);
+    let p = &b.world.particles;
+    let vmax = p.v.iter().map(|v| v.length()).fold(0.0, Real::max);
+    let inside = p.x.iter().all(|x| (0..3).all(|a| x[a] > 0.0 && x[a] < 0.3));
+    eprintln!("{method}: {left} left out, {kept} kept, v_max {vmax:.3} m/s after 1 s, {watch:?}");
+    assert!(inside, "{method}: a particle left the box");
+    assert!(vmax < 0.5, "{method}: v_max {vmax} m/s after 1 s");
+}
+
+#[test]
+fn dfsph_fills_a_mesh_box() {
+    fills_a_mesh_box(METHODS[0]);
+}
+
+#[test]
+fn iisph_fills_a_mesh_box() {
+    fills_a_mesh_box(METHODS[1]);
+}
+
+/// Two copies of the same block: every particle has a twin at distance 0 and reads twice the rest
+/// density. Ideally one of each pair is left out (that brings its twin back to the lattice
+/// density); the greedy choice (most compressed first) may empty a few sites, at most 2 % here
+/// (measured 11 of 1000). Nothing left starts above the limit. A lattice-aligned block under
+/// Wendland C2, which reads 3.4 % above 1 everywhere, is left whole: the limit is relative to a
+/// full lattice neighbourhood, not to 1.
+#[test]
+fn overlapping_blocks_keep_one_of_each_twin() {
+    let block = r#"{ "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.2, 0.2, 0.2] }"#;
+    let text = format!(
+        r#"{{
+      "simulation": {{ "particle_radius": 0.01, "end_time": 0.1, "pressure": {{ "method": "dfsph" }} KERNEL }},
+      "materials": {{ "water": {{ "density": 1000 }} }},
+      "objects": [ {block}, BLOCK2
+        {{ "type": "box_container", "min": [0, 0, 0], "max": [0.2, 0.4, 0.2] }} ]
+    }}"#
+    );
+    let mut twins = scene(
+        &text
+            .replace("KERNEL", "")
+            .replace("BLOCK2", &format!("{block},")),
+    );
+    let (left, kept) = (twins.summary.left_out, twins.summary.fluid_particles);
+    eprintln!("twins: {left} left out, {kept} kept");
+    assert_eq!(left + kept, 2000);
+    assert!((980..=1000).contains(&kept), "{kept} kept of 1000 sites");
+    let again = twins.world.start_overlaps(unisph_scene::START_OVERLAP);
+    assert!(
+        !again.iter().any(|&o| o),
+        "a second pass still finds overlaps"
+    );
+    let wendland = scene(
+        &text
+            .replace("KERNEL", r#", "kernel": "wendland_c2""#)
+            .replace("BLOCK2", ""),
+    );
+    assert_eq!(wendland.summary.left_out, 0);
+    assert_eq!(wendland.summary.fluid_particles, 1000);
+}
+
 #[test]
 fn dfsph_wendland_column_stays_bounded() {
     wendland_column_stays_bounded(METHODS[0]);

@@ -10,6 +10,7 @@ pub mod boundary;
 pub mod error;
 pub mod kernel;
 pub mod neighbors;
+pub mod overlap;
 pub mod parallel;
 pub mod particles;
 pub mod pressure;

@@ -75,6 +75,25 @@ impl Particles {
         for_each_field!(self, permute, perm);
     }
 
+    /// Keep the particles with `keep[i]`, in their order; ids are renumbered 0..n in the order of
+    /// the old ids, so creation order survives.
+    pub fn retain(&mut self, keep: &[bool]) {
+        assert_eq!(keep.len(), self.len(), "one flag per particle");
+        let mut kept_ids: Vec<u32> = (0..self.len())
+            .filter(|&i| keep[i])
+            .map(|i| self.id[i])
+            .collect();
+        kept_ids.sort_unstable();
+        let mut rank = vec![u32::MAX; self.len()];
+        for (r, &id) in kept_ids.iter().enumerate() {
+            rank[id as usize] = r as u32;
+        }
+        for_each_field!(self, retain_where, keep);
+        for id in &mut self.id {
+            *id = rank[*id as usize];
+        }
+    }
+
     /// Bytes held per particle by these arrays.
     pub fn bytes_per_particle() -> usize {
         4 * std::mem::size_of::<Vec3>() + 6 * std::mem::size_of::<Real>() + 2 + 4
@@ -90,9 +109,44 @@ impl Particles {
     }
 }
 
+fn retain_where<T: Copy>(data: &mut Vec<T>, keep: &[bool]) {
+    let mut flags = keep.iter();
+    data.retain(|_| *flags.next().unwrap_or(&false));
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn retain_keeps_fields_together_and_creation_order() {
+        let mut p = Particles::default();
+        for i in 0..5 {
+            p.push(
+                Vec3::splat(i as Real),
+                Vec3::ZERO,
+                1.0 + i as Real,
+                1000.0,
+                i as u16,
+            );
+        }
+        p.permute(&[4, 2, 0, 3, 1]);
+        // Leave out the particles created second and fifth (ids 1 and 4).
+        let keep: Vec<bool> = p.id.iter().map(|&id| id != 1 && id != 4).collect();
+        p.retain(&keep);
+        assert_eq!(p.len(), 3);
+        assert_eq!(p.density.len(), 3);
+        assert_eq!(p.divergence_warm_start.len(), 3);
+        for i in 0..3 {
+            // Each kept particle keeps its own fields: created k-th at x = k, mass 1 + k.
+            let k = p.x[i].x;
+            assert_eq!(p.mass[i], 1.0 + k);
+            assert_eq!(p.material[i] as Real, k);
+        }
+        // Old ids 0, 2, 3 become 0, 1, 2.
+        let by_id: Vec<Real> = p.index_of_id().iter().map(|&i| p.x[i as usize].x).collect();
+        assert_eq!(by_id, vec![0.0, 2.0, 3.0]);
+    }
 
     #[test]
     fn permute_moves_every_field_together() {

@@ -120,7 +120,7 @@ impl World {
         Ok(dt)
     }
 
-    fn search(&mut self, h: Real, prof: &mut Profile) {
+    pub(crate) fn search(&mut self, h: Real, prof: &mut Profile) {
         let nb = &mut self.neighbors;
         let x = &self.particles.x;
         prof.time("neighbour search/grid", || nb.grid.rebuild(x, h));
@@ -135,7 +135,7 @@ impl World {
     }
 
     /// ρ_i = ρ₀_i (V_i W(0) + Σ_j V_j W_ij + Σ_b V_b W_ib): the volume form, robust to density ratios.
-    fn compute_density<K: Kernel>(&mut self, k: &K) {
+    pub(crate) fn compute_density<K: Kernel>(&mut self, k: &K) {
         let p = &mut self.particles;
         let (x, vol, rho0) = (&p.x, &p.rest_volume, &p.rest_density);
         let (ff, fb, b) = (
