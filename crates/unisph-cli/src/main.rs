@@ -78,6 +78,14 @@ pub const BAD_INPUT: u8 = 2;
 pub const SIM_FAILED: u8 = 3;
 
 fn main() -> ExitCode {
+    // Rust ignores SIGPIPE, so `unisph check scene.json | head` panicked in println! once head
+    // had closed the pipe. Take the default action instead: end quietly, as other Unix tools do.
+    #[cfg(unix)]
+    // SAFETY: called first thing in main, before any other thread exists; SIG_DFL is a valid
+    // disposition for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match cli.command {
         Command::Run {

@@ -399,6 +399,36 @@ fn written_frames_read_back_with_independent_readers() {
     }
 }
 
+/// `unisph check scene.json | head -1`: once the reader has gone, printing must end the process
+/// quietly (SIGPIPE), not panic in println! (exit 101 and a backtrace, as before).
+#[test]
+fn a_closed_stdout_ends_check_without_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.json");
+    // A few thousand particles, so that the scene is still being built when the pipe closes.
+    std::fs::write(
+        &scene,
+        variant(r#""particle_radius": 0.05"#, r#""particle_radius": 0.01"#),
+    )
+    .unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_unisph"))
+        .args(["check", scene.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_ne!(out.status.code(), Some(101), "{stderr}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}", out.status);
+    }
+}
+
 #[test]
 fn schema_lists_units_and_methods() {
     let out = unisph(&["schema"]);
