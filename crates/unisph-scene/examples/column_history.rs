@@ -4,7 +4,9 @@
 //! 10 ms apart, for the particles more than 4 cm from the side walls (the measure of
 //! tests/implicit.rs) and for the central 60 % of the section.
 //! Assumes the 0.6 × 0.6 m² column of tests/implicit.rs (d = 2 cm).
-//! `cargo run --release -p unisph-scene --example column_history -- scene.json [end_s]`
+//! With `jitter`, every particle starts displaced by up to `jitter` × d along each axis
+//! (deterministic pseudo-random), to tell an instability of the lattice from one seeded at walls.
+//! `cargo run --release -p unisph-scene --example column_history -- scene.json [end_s] [jitter]`
 use unisph::Real;
 
 const LAYERS: usize = 6;
@@ -21,6 +23,20 @@ fn main() {
         std::process::exit(2);
     });
     let w = &mut b.world;
+    let jitter: Real = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0.0);
+    if jitter > 0.0 {
+        let d = w.spacing();
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut unit = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as Real / (1u64 << 53) as Real * 2.0 - 1.0
+        };
+        for x in &mut w.particles.x {
+            *x += unisph::Vec3::new(unit(), unit(), unit()) * (jitter * d);
+        }
+    }
     let (g, side, per_layer) = (9.81 as Real, 0.6 as Real, 900usize);
     let (area, half) = (side * side, side / 2.0);
     // [region][layer]: (sum of ratios, count); region 0 the test's, 1 the centre.

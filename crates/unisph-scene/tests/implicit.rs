@@ -100,9 +100,10 @@ fn hydrostatic(method: &str) {
     }
     eprintln!("{method}: worst layer deviation {worst:.4} (third layer {third:.4}), {watch:?}");
     // Issue #3: hydrostatic pressure within 2 % of ρ g (H − y) below the top two layers. It holds
-    // from the fourth layer down to the floor layer (measured 1.7 % DFSPH, 1.3 % IISPH; the floor
-    // layers 1.007 and 1.013), but not in the third: 0.972 (DFSPH) and 1.025 (IISPH), the tail of
-    // the surface skin (the top layer carries 2–4× its share). The issue stays open on it.
+    // from the fourth layer down to the floor layer (measured 1.4 % DFSPH, 1.3 % IISPH; the floor
+    // layers 1.001 and 1.013), but not in the third: 0.975 (DFSPH) and 1.025 (IISPH), the tail of
+    // the surface skin (a pressure checkerboard that the top layer's state fixes, see the issue #3
+    // notes). The issue stays open on it.
     assert!(worst < 0.02, "{method}: worst layer deviation {worst}");
     assert!(third < 0.05, "{method}: third layer deviation {third}");
     // Nearly at rest: mean speed below 1 % and the fastest particle below 5 % of √(2 g H),

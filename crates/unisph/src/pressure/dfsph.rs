@@ -134,7 +134,7 @@ impl Dfsph {
         let warm = if self.warm_start { WARM_DENSITY } else { 0.0 };
         // Compression only at the free surface (the particles the divergence solve leaves out
         // for their deficient neighbourhoods): the surface layer then does not sink into the
-        // layer below until it reads ρ₀, and the third layer of a resting column reads 2.8 %
+        // layer below until it reads ρ₀, and the third layer of a resting column reads 2.5 %
         // below ρ₀ g (H − y) instead of 3.9 %. Everywhere, with the one-sided update, the column
         // lost its interior (layers at 0.8 ρ₀, kinetic energy ×10).
         correct_density(

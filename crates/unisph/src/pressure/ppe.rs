@@ -185,14 +185,23 @@ impl PressureSystem {
                 let row = &pair_grad[ff.offsets[i] as usize..ff.offsets[i + 1] as usize];
                 let mut g = Vec3::ZERO;
                 let mut self_term = 0.0;
+                // Neighbours counted for the deficiency rules: those inside the support, not on
+                // its edge. A lattice neighbour at exactly h (2d on a cubic lattice, weight 0) fell
+                // inside or outside the search radius by rounding: on a fresh block only 240 of the
+                // 900 particles of its top layer counted as deficient.
+                let (mut count, inner) = (0u32, (EDGE * h) * (EDGE * h));
                 for (&sc, &j) in row.iter().zip(ff.of(i)) {
-                    let gv = (x[i] - x[j as usize]) * sc;
+                    let r = x[i] - x[j as usize];
+                    let gv = r * sc;
                     g += gv;
                     self_term += gv.length_squared() / mass[j as usize];
+                    count += (r.length_squared() < inner) as u32;
                 }
                 for &bj in fb.of(i) {
                     let bj = bj as usize;
-                    g += k.grad(x[i] - b.x[bj]) * b.volume[bj];
+                    let r = x[i] - b.x[bj];
+                    g += k.grad(r) * b.volume[bj];
+                    count += (r.length_squared() < inner) as u32;
                 }
                 let rho0 = p.rest_density[i];
                 let diag = g.length_squared() / rho0 + vol[i] * self_term;
@@ -202,7 +211,7 @@ impl PressureSystem {
                 } else {
                     0.0
                 };
-                (g, inv, (row.len() + fb.of(i).len()) as u32)
+                (g, inv, count)
             })
             .collect();
         self.grad_sum.clear();
@@ -591,6 +600,10 @@ impl PressureSystem {
     }
 }
 
+/// Neighbours beyond `EDGE` × the support radius are not counted as neighbours (their weight is
+/// below 10⁻⁸ W(0) under the cubic spline).
+const EDGE: Real = 0.999;
+
 /// Where the constant-density source counts compression only.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CompressionOnly {
@@ -705,6 +718,31 @@ mod tests {
                     .sum()
             })
             .collect()
+    }
+
+    // The deficiency rules count neighbours inside the support: on an exact lattice at h = 2d,
+    // the neighbours at exactly 2d (weight 0) must not count, whatever the rounding puts them on
+    // either side of the search radius. Interior 26 (the 3 × 3 × 3 cube), top face 17.
+    #[test]
+    fn neighbour_counts_leave_out_the_support_edge() {
+        for d in [0.02 as Real, 0.1, 0.0125] {
+            let mut p = Particles::default();
+            for i in 0..7 {
+                for j in 0..7 {
+                    for k in 0..7 {
+                        let x = Vec3::new(i as Real, j as Real, k as Real) * d;
+                        p.push(x, Vec3::ZERO, 1000.0 * d * d * d, 1000.0, 0);
+                    }
+                }
+            }
+            let k = CubicSpline::new(2.0 * d);
+            let (ff, fb) = lists(&p, k.support());
+            let mut sys = PressureSystem::default();
+            sys.build(&k, &p, &ff, &fb, &BoundarySet::default());
+            let at = |i: usize, j: usize, l: usize| sys.neighbor_count[(i * 7 + j) * 7 + l];
+            assert_eq!(at(3, 3, 3), 26, "interior, d = {d}");
+            assert_eq!(at(3, 6, 3), 17, "top face, d = {d}");
+        }
     }
 
     // L q = D(G q) is the first-order change of ρ̃ when particles move by G q: the operator the
