@@ -43,10 +43,10 @@ pub struct Summary {
 /// density of a full lattice neighbourhood (fluid placed against a mesh wall, or overlapping
 /// fluid blocks) are left out: the solver pushes such a particle out within the first step, and
 /// the flow that makes room stays in the fluid (a block filling an OBJ box at a gap d from its
-/// one-layer walls started 6.4 % compressed along them and blew up at step 4). Box containers'
-/// lattice walls and lattice-aligned blocks start at exactly the lattice density. WCSPH is left
-/// as it is: its own box walls start the fluid beside them 4.7 % compressed, which its equation of
-/// state absorbs over its small steps.
+/// one-layer walls started 6.4 % compressed along them and moved at 450 m/s by step 4). Box
+/// containers' lattice walls and lattice-aligned blocks start at exactly the lattice density.
+/// WCSPH is left as it is: its own box walls start the fluid beside them 4.7 % compressed, which
+/// its equation of state absorbs over its small steps.
 pub const START_OVERLAP: Real = 0.01;
 
 /// A scene made ready to run.
@@ -450,7 +450,9 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
                 "every fluid particle would start compressed against a wall or other fluid: none is left",
             ));
         }
-        world.leave_out(&out);
+        if left_out > 0 {
+            world.leave_out(&out);
+        }
     }
     let summary = Summary {
         materials: materials

@@ -1,8 +1,8 @@
 //! Fluid that a scene places too close to a wall or to other fluid. A particle that starts
 //! compressed is pushed out within the first step by the implicit solvers, and the velocity that
 //! takes stays in the fluid: a water block filling an OBJ box at a gap of d from its one-layer
-//! Akinci walls reads 6.4 % compressed along them, rose at 4 m/s in the first millisecond and blew
-//! up at step 4. Such particles are better left out before the run starts.
+//! Akinci walls reads 6.4 % compressed along them, rose at 4 m/s in the first millisecond and
+//! moved at 450 m/s by step 4. Such particles are better left out before the run starts.
 
 use std::collections::BinaryHeap;
 
