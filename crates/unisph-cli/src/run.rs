@@ -170,8 +170,9 @@ pub fn run(opts: &Options) -> ExitCode {
     };
     if built.summary.left_out > 0 {
         println!(
-            "note: {} fluid particles left out: they would start more than 1 % compressed against a wall or other fluid",
-            built.summary.left_out
+            "note: {} fluid particles left out: they would start more than {} % compressed against a wall or other fluid",
+            built.summary.left_out,
+            100.0 * unisph_scene::START_OVERLAP
         );
     }
     if let Some(t) = opts.end_time {
