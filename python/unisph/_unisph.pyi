@@ -96,7 +96,7 @@ class Simulation:
         """(n,) densities (kg/m³) of the last step."""
     @property
     def pressure(self) -> npt.NDArray[np.float32]:
-        """(n,) pressures (Pa) of the last step."""
+        """(n,) pressures (Pa) that acted over the last step (DFSPH: both solves together)."""
     @property
     def material(self) -> npt.NDArray[np.int32]:
         """(n,) material indices into `materials`."""

@@ -461,7 +461,8 @@ impl Simulation {
         PyArray1::from_vec(py, self.by_id(&self.world().particles.density))
     }
 
-    /// Pressures (Pa) of the last step, shape (n,), a copy in creation order.
+    /// Pressures (Pa) that acted over the last step (DFSPH: both solves together), shape (n,), a
+    /// copy in creation order.
     #[getter]
     fn pressure<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<Real>> {
         PyArray1::from_vec(py, self.by_id(&self.world().particles.pressure))

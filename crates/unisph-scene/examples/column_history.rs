@@ -2,7 +2,8 @@
 //! density iterations per step, the kinetic energy, and for the six top layers (ranked by
 //! height, 900 particles each) the mean of p / ρ₀g(H − y) in integral form over ten snapshots
 //! 10 ms apart, for the particles more than 4 cm from the side walls (the measure of
-//! tests/implicit.rs) and for the central 60 % of the section.
+//! tests/implicit.rs) and for the central 60 % of the section, and the test's region once more
+//! with the density solve's pressure alone.
 //! Assumes the 0.6 × 0.6 m² column of tests/implicit.rs (d = 2 cm).
 //! With `jitter`, every particle starts displaced by up to `jitter` × d along each axis
 //! (deterministic pseudo-random), to tell an instability of the lattice from one seeded at walls.
@@ -39,8 +40,9 @@ fn main() {
     }
     let (g, side, per_layer) = (9.81 as Real, 0.6 as Real, 900usize);
     let (area, half) = (side * side, side / 2.0);
-    // [region][layer]: (sum of ratios, count); region 0 the test's, 1 the centre.
-    let mut acc = [[(0.0 as Real, 0usize); LAYERS]; 2];
+    // [region][layer]: (sum of ratios, count); region 0 the test's, 1 the centre, 2 the test's
+    // with the density solve's pressure alone (DFSPH: without the divergence solve's share).
+    let mut acc = [[(0.0 as Real, 0usize); LAYERS]; 3];
     let (mut t_next, mut snapshots, mut iterations, mut steps) = (0.01, 0, 0u64, 0u64);
     while w.time < t_end - 1e-9 {
         w.step((t_next - w.time) as Real)
@@ -56,15 +58,21 @@ fn main() {
         by_height.sort_by(|&a, &b| p.x[b].y.total_cmp(&p.x[a].y));
         for (rank, &i) in by_height.iter().take(LAYERS * per_layer).enumerate() {
             let x = p.x[i];
-            let ratio = p.pressure[i] / (g * p.mass[i] * (rank as Real + 0.5) / area);
+            let expected = g * p.mass[i] * (rank as Real + 0.5) / area;
+            let ratio = p.pressure[i] / expected;
+            let density_solve = p.density_warm_start[i] / expected;
             let (dx, dz) = ((x.x - half).abs(), (x.z - half).abs());
             let regions = [
                 dx < half - 0.04 && dz < half - 0.04,
                 dx < 0.3 * side && dz < 0.3 * side,
             ];
-            for (a, inside) in acc.iter_mut().zip(regions) {
+            for (k, (a, inside)) in acc
+                .iter_mut()
+                .zip([regions[0], regions[1], regions[0]])
+                .enumerate()
+            {
                 if inside {
-                    a[rank / per_layer].0 += ratio;
+                    a[rank / per_layer].0 += if k == 2 { density_solve } else { ratio };
                     a[rank / per_layer].1 += 1;
                 }
             }
@@ -79,7 +87,10 @@ fn main() {
                 w.time,
                 iterations as f64 / steps as f64
             );
-            for (name, a) in ["", " | centre"].iter().zip(acc.iter_mut()) {
+            for (name, a) in ["", " | centre", " | density solve only"]
+                .iter()
+                .zip(acc.iter_mut())
+            {
                 print!("{name}");
                 for l in a.iter_mut() {
                     print!(" {:.4}", l.0 / l.1.max(1) as Real);

@@ -14,7 +14,9 @@ pub struct Particles {
     pub a: Vec<Vec3>,
     /// Density ρ (kg/m³).
     pub density: Vec<Real>,
-    /// Pressure p (Pa).
+    /// Pressure p (Pa) that acted over the last step: what is exported and what the Python API
+    /// returns. Under DFSPH it is the density solve's pressure plus the divergence solve's impulse
+    /// over Δt (the two together give the step's pressure velocity change).
     pub pressure: Vec<Real>,
     /// Mass m (kg).
     pub mass: Vec<Real>,
@@ -22,6 +24,8 @@ pub struct Particles {
     pub rest_density: Vec<Real>,
     /// Rest volume V⁰ = m/ρ₀ (m³).
     pub rest_volume: Vec<Real>,
+    /// Last density-solve pressure (Pa), the warm start of DFSPH's and IISPH's density solves.
+    pub density_warm_start: Vec<Real>,
     /// Last divergence-solve pressure times Δt (Pa s), DFSPH's warm start.
     pub divergence_warm_start: Vec<Real>,
     /// Index into the world's materials.
@@ -40,6 +44,7 @@ macro_rules! for_each_field {
         $f(&mut $self.mass $(, $arg)*);
         $f(&mut $self.rest_density $(, $arg)*);
         $f(&mut $self.rest_volume $(, $arg)*);
+        $f(&mut $self.density_warm_start $(, $arg)*);
         $f(&mut $self.divergence_warm_start $(, $arg)*);
         $f(&mut $self.material $(, $arg)*);
         $f(&mut $self.id $(, $arg)*);
@@ -66,6 +71,7 @@ impl Particles {
         self.mass.push(mass);
         self.rest_density.push(rest_density);
         self.rest_volume.push(mass / rest_density);
+        self.density_warm_start.push(0.0);
         self.divergence_warm_start.push(0.0);
         self.material.push(material);
     }
@@ -163,6 +169,7 @@ mod tests {
             p.a[i] = Vec3::splat(20.0 + f);
             p.density[i] = 30.0 + f;
             p.pressure[i] = 40.0 + f;
+            p.density_warm_start[i] = 50.0 + f;
             p.divergence_warm_start[i] = 60.0 + f;
         }
         p.permute(&[3, 0, 4, 1, 2]);
@@ -173,6 +180,7 @@ mod tests {
             assert_eq!(p.a[new], Vec3::splat(20.0 + f));
             assert_eq!(p.density[new], 30.0 + f);
             assert_eq!(p.pressure[new], 40.0 + f);
+            assert_eq!(p.density_warm_start[new], 50.0 + f);
             assert_eq!(p.divergence_warm_start[new], 60.0 + f);
             assert_eq!(p.mass[new], 1.0 + f);
             assert_eq!(p.rest_density[new], 1000.0 + f);

@@ -137,7 +137,7 @@ impl Dfsph {
         // layer below until it reads ρ₀, and the third layer of a resting column reads 2.5 %
         // below ρ₀ g (H − y) instead of 3.9 %. Everywhere, with the one-sided update, the column
         // lost its interior (layers at 0.8 ρ₀, kinetic energy ×10).
-        correct_density(
+        let report = correct_density(
             sys,
             p,
             ff,
@@ -147,6 +147,19 @@ impl Dfsph {
             js,
             warm,
             CompressionOnly::Deficient(MIN_DIVERGENCE_NEIGHBORS),
-        )
+        );
+        // The pressure that acted over the step is both solves' together: the divergence solve
+        // changed the velocities by G(q) at the start of the step, the same change as a pressure
+        // q/Δt over it. A column at rest shares its weight between the two; the density solve's
+        // pressure alone read 1 % low in the third layer under the surface (issue #3).
+        if self.divergence_solve {
+            let inv_dt = 1.0 / dt;
+            p.pressure
+                .par_iter_mut()
+                .with_min_len(CHUNK)
+                .zip(p.divergence_warm_start.par_iter())
+                .for_each(|(pr, &q)| *pr += q * inv_dt);
+        }
+        report
     }
 }

@@ -616,7 +616,7 @@ pub enum CompressionOnly {
 /// The constant-density solve both DFSPH and IISPH end with. On entry `p.v` holds the predicted
 /// velocities v* = v + Δt a_nonpressure; on return the pressure-corrected ones. Source
 /// s_i = 1 − ρ̃_i − Δt D_i(v*) (METHODS' ρ̃*), unknown q = p Δt². The warm start is `warm` × the
-/// last step's pressure p (in `p.pressure`), not its q: a fluid at rest needs the same p at any
+/// last step's pressure p (in `p.density_warm_start`), not its q: a fluid at rest needs the same p at any
 /// Δt, while q = p Δt² would be off by (Δt_new/Δt_old)² whenever the step size changes.
 /// Where `compression_only` applies, the source is min(s_i, 0): a particle below rest density
 /// does not lend its deficit to its neighbours (see `dfsph.rs`, `iisph.rs`). The wall rows take
@@ -651,7 +651,7 @@ pub fn correct_density(
     sys.neighbor_count = counts;
     sys.begin_walls(&p.v, dt, warm);
     let mut q = std::mem::take(&mut sys.unknown);
-    sys.warm_start(&p.pressure, warm * dt * dt, &mut q);
+    sys.warm_start(&p.density_warm_start, warm * dt * dt, &mut q);
     let report = sys.solve(ff, fb, &p.material, material_count, &mut q, js);
     sys.end_walls(dt);
     let inv_dt = 1.0 / dt;
@@ -660,11 +660,12 @@ pub fn correct_density(
         .with_min_len(CHUNK)
         .zip(sys.accel.par_iter())
         .for_each(|(v, a)| *v += *a * inv_dt);
-    p.pressure
+    p.density_warm_start
         .par_iter_mut()
         .with_min_len(CHUNK)
         .zip(q.par_iter())
         .for_each(|(pr, &q)| *pr = q * inv_dt2);
+    p.pressure.clone_from(&p.density_warm_start);
     sys.unknown = q;
     report
 }
