@@ -53,8 +53,8 @@ def free_block(gravity=(0.0, 0.0, 0.0), end_time=0.1, frame_rate=50):
 
 @pytest.mark.parametrize("method", ["dfsph", "iisph"])
 def test_hydrostatic_column_from_python(method):
-    # Same settle time and averaging as the Rust test: settle 1.5 s, average 50
-    # snapshots over the last 0.5 s; layers are ranked by height, 100 particles each, the
+    # Settle 1.5 s (the Rust test's 0.6 m column waits 2.5 s for its lattice's collapse to
+    # decay), average 50 snapshots over the last 0.5 s; layers are ranked by height, 100 particles each, the
     # particles within two layers of the side walls left out; expected ρ₀ g (H − y) in integral
     # form, g m (r + ½) / A with r particles above.
     sim = unisph.Simulation.from_dict(column(method))

@@ -73,10 +73,15 @@ fn hydrostatic(method: &str) {
     let mut b = scene(&column_of(method, side));
     let w = &mut b.world;
     let mut watch = Watch::default();
-    // Settle for 1.5 s, then average over 50 snapshots in the last 0.5 s (every 10 ms: the
+    // Settle for 2.5 s, then average over 50 snapshots in the last 0.5 s (every 10 ms: the
     // particle pressures of an incompressible solve jitter from step to step by a few % of the
-    // layer mean, and 5 snapshots left ±1.5 % of that noise in the layer means).
-    run_until(w, 1.5, &mut watch);
+    // layer mean, and 5 snapshots left ±1.5 % of that noise in the layer means). The block
+    // starts as a cubic lattice, which compacts under gravity at 0.2–0.4 s (kinetic energy up
+    // to 0.13 J); the top layers' pressures follow the decay of that motion for the next
+    // seconds (IISPH's third layer 1.05 at 1 s, 1.02 at 1.5 s, 1.00 from 2 s on, with
+    // `examples/column_history.rs`), so the measure waits for it.
+    let settle = 2.5;
+    run_until(w, settle, &mut watch);
     // Depth in integral form, as in tests/wcsph.rs: with r_i particles above particle i
     // (cross-section A = 0.6 × 0.6 m², 900 particles per layer), ρ₀ g (H − y_i) = g m (r_i + ½)/A.
     // Particles within two layers of the side walls are left out (METHODS.md §6).
@@ -84,28 +89,34 @@ fn hydrostatic(method: &str) {
     let n = w.particles.len();
     let layers = n / per_layer;
     let (mut ratio, mut count) = (vec![0.0; layers], vec![0usize; layers]);
+    // The same with the density solve's pressure alone, for the record (DFSPH's divergence solve
+    // carries a share of the weight; IISPH has none).
+    let (mut solo, mut solo_count) = (vec![0.0; layers], vec![0usize; layers]);
     for s in 0..50 {
-        run_until(w, 1.5 + 0.01 * (s + 1) as f64, &mut watch);
-        common::add_layer_ratios(&w.particles, g, area, per_layer, &mut ratio, &mut count);
+        run_until(w, settle + 0.01 * (s + 1) as f64, &mut watch);
+        let p = &w.particles;
+        common::add_layer_ratios(p, &p.pressure, g, area, per_layer, &mut ratio, &mut count);
+        let q = &p.density_warm_start;
+        common::add_layer_ratios(p, q, g, area, per_layer, &mut solo, &mut solo_count);
     }
-    let (mut worst, mut third) = (0.0 as Real, 0.0 as Real);
+    let mut worst = 0.0 as Real;
     for layer in 2..layers {
         let r = ratio[layer] / count[layer] as Real;
-        eprintln!("{method} layer {layer} from the top: p / ρ₀g(H − y) = {r:.4}");
-        if layer == 2 {
-            third = (r - 1.0).abs();
-        } else {
-            worst = worst.max((r - 1.0).abs());
-        }
+        let d = solo[layer] / solo_count[layer] as Real;
+        eprintln!(
+            "{method} layer {layer} from the top: p / ρ₀g(H − y) = {r:.4} (density solve's \
+             alone {d:.4})"
+        );
+        worst = worst.max((r - 1.0).abs());
     }
-    eprintln!("{method}: worst layer deviation {worst:.4} (third layer {third:.4}), {watch:?}");
-    // Issue #3: hydrostatic pressure within 2 % of ρ g (H − y) below the top two layers. It holds
-    // from the fourth layer down to the floor layer (measured 1.4 % DFSPH, 1.3 % IISPH; the floor
-    // layers 1.001 and 1.013), but not in the third: 0.975 (DFSPH) and 1.025 (IISPH), the tail of
-    // the surface skin (a pressure checkerboard that the top layer's state fixes, see the issue #3
-    // notes). The issue stays open on it.
+    eprintln!("{method}: worst layer deviation {worst:.4}, {watch:?}");
+    // Issue #3: hydrostatic pressure within 2 % of ρ g (H − y) below the top two layers, the
+    // floor layer included. Measured: DFSPH worst 1.52 % (third layer 0.985), IISPH 1.24 % (third
+    // layer 1.010). DFSPH's pressure is both solves' (see `Particles::pressure`); the density
+    // solve's alone reads 0.978 in the third layer and about 0.45 % low further down. Measured
+    // over 1.5–2.0 s instead, while the column still moves, the third layer read 0.975 (DFSPH,
+    // density solve alone) and 1.025 (IISPH).
     assert!(worst < 0.02, "{method}: worst layer deviation {worst}");
-    assert!(third < 0.05, "{method}: third layer deviation {third}");
     // Nearly at rest: mean speed below 1 % and the fastest particle below 5 % of √(2 g H),
     // H = 0.4 m (2.8 m/s). The fastest are single particles rattling next to the walls.
     let speeds: Vec<Real> = w.particles.v.iter().map(|v| v.length()).collect();

@@ -52,7 +52,15 @@ fn water_column_at_rest_is_hydrostatic() {
     let (mut ratio, mut count) = (vec![0.0; layers], vec![0usize; layers]);
     for s in 0..20 {
         run_until(w, 1.75 + 0.0125 * (s + 1) as f64);
-        common::add_layer_ratios(&w.particles, g, area, per_layer, &mut ratio, &mut count);
+        common::add_layer_ratios(
+            &w.particles,
+            &w.particles.pressure,
+            g,
+            area,
+            per_layer,
+            &mut ratio,
+            &mut count,
+        );
     }
     // Every layer below the top two.
     let mut worst: Real = 0.0;

@@ -24,10 +24,11 @@ pub fn scene_with_meshes(text: &str) -> Built {
 /// One snapshot of the resting-column measure: particles ranked by height (top first) form
 /// layers of `per_layer`; for those away from the side walls of the square column of cross-section
 /// `area` with a corner at the origin (more than 0.04 m, two layers of d = 2 cm, in from each
-/// wall: METHODS.md §6) add p_i over the integral-form hydrostatic pressure g m_i (r_i + ½)/A,
+/// wall: METHODS.md §6) add `pressure[i]` over the integral-form hydrostatic pressure g m_i (r_i + ½)/A,
 /// r_i the number of particles above, to `ratio[layer]`, and count them in `count[layer]`.
 pub fn add_layer_ratios(
     p: &Particles,
+    pressure: &[Real],
     g: Real,
     area: Real,
     per_layer: usize,
@@ -41,7 +42,7 @@ pub fn add_layer_ratios(
         let x = p.x[i];
         if (x.x - half).abs() < half - 0.04 && (x.z - half).abs() < half - 0.04 {
             let expected = g * p.mass[i] * (rank as Real + 0.5) / area;
-            ratio[rank / per_layer] += p.pressure[i] / expected;
+            ratio[rank / per_layer] += pressure[i] / expected;
             count[rank / per_layer] += 1;
         }
     }
