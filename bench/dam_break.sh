@@ -112,9 +112,11 @@ json.dump(s, open(dst, "w"), indent=2)
 EOF
   busy_warning unisph
   echo "== unisph DFSPH: r = $radius m, end time $end_time s, $threads threads${unisph_tolerance:+, density tolerance $unisph_tolerance %}"
-  "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/unisph" \
+  "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/unisph" --profile \
     >"$out/unisph.log" 2>&1 || { tail -30 "$out/unisph.log" >&2; echo "unisph run failed, log: $out/unisph.log" >&2; exit 1; }
   grep -E '^(done|  wall|  density solve|  divergence solve)' "$out/unisph.log" || true
+  echo "unisph profile (unisph run --profile):"
+  sed -n '/^stage  /,/step (sum of stages)/p' "$out/unisph.log"
   unisph_json=$("$py" - "$out/unisph.log" <<'EOF'
 import json, re, sys
 text = open(sys.argv[1], encoding="utf-8").read()

@@ -257,6 +257,16 @@ def main():
         print("splash: realized mean compression %.4f %% (max %.4f %%) of rho0, from the density field each step" % (
             100 * st["err_sum"] / st["err_n"], 100 * st["err_max"]))
     print("splash: callback overhead %.3f s (subtracted)" % st["cb"])
+    # SPlisHSPlasH's own stage timers (Utilities::Timing), the profile to set beside unisph's.
+    timers = {}
+    for v in sph.Utilities.Timing.m_averageTimes.values():
+        total, calls = timers.get(v.name, (0.0, 0))
+        timers[v.name] = (total + v.totalTime / 1e3, calls + getattr(v, "counter", 0))
+    print("splash: profile (its timers; nested timers are included in their parents)")
+    print("splash:   %-32s %10s %7s %14s" % ("timer", "total [s]", "share", "per step [ms]"))
+    for name, (total, calls) in sorted(timers.items(), key=lambda kv: -kv[1][0]):
+        print("splash:   %-32s %10.3f %6.1f %% %14.3f" % (
+            name, total, 100 * total / max(simstep, 1e-12), 1e3 * total / max(steps, 1)))
     # One machine-readable line for dam_break.sh.
     print("SPLASH_RESULT " + json.dumps({
         "particles": n, "boundary": nb, "steps": steps, "sim_time": sim_time, "wall": wall_loop,
