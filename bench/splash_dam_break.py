@@ -129,6 +129,9 @@ def main():
     ap.add_argument("--dump", metavar="FILE.npz",
                     help="at the end, save every scalar and vector particle field of the fluid "
                     "(position, density, 'p / rho^2', ...) to FILE.npz, in SPlisHSPlasH's particle order")
+    ap.add_argument("--log-steps", metavar="FILE.csv",
+                    help="write one line per step: step, time, dt and the fastest fluid particle's "
+                    "speed (as unisph run --log-steps, to compare the step sizes)")
     args = ap.parse_args()
 
     out = os.path.abspath(args.out)
@@ -182,9 +185,17 @@ def main():
           "err_sum": 0.0, "err_max": 0.0, "err_n": 0, "t_first": None, "sim_first": None}
     max_it = ts.getValueUInt(sph.TimeStepDFSPH.MAX_ITERATIONS)
 
+    log = open(args.log_steps, "w") if args.log_steps else None
+    if log:
+        log.write("step,time,dt,v_max\n")
+
     def on_step():
         c0 = time.perf_counter()
         st["steps"] += 1
+        if log:
+            v = np.frombuffer(fm.getFieldBuffer("velocity"), dtype=np.float32, count=3 * n)
+            v_max = float(np.sqrt((v.reshape(n, 3) ** 2).sum(axis=1).max()))
+            log.write("%d,%.6f,%.4e,%.4e\n" % (st["steps"], tm.getTime(), tm.getTimeStepSize(), v_max))
         it = ts.getValueUInt(it_id)
         st["it"] += it
         st["it_max"] = max(st["it_max"], it)

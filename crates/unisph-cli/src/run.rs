@@ -319,7 +319,8 @@ fn step_log(opts: &Options) -> Result<Option<std::io::BufWriter<std::fs::File>>,
     let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(bad)?);
     writeln!(
         f,
-        "step,time,dt,density_iterations,density_error,divergence_iterations,divergence_error"
+        "step,time,dt,limit,v_max,density_iterations,density_error,divergence_iterations,\
+         divergence_error"
     )
     .map_err(bad)?;
     Ok(Some(f))
@@ -337,7 +338,7 @@ fn log_step(f: &mut std::io::BufWriter<std::fs::File>, w: &unisph::World) {
         .map_or((0, 0.0), |r| (r.iterations, r.error));
     let _ = writeln!(
         f,
-        "{},{:.6},{:.4e},{di},{de:.4e},{vi},{ve:.4e}",
-        w.steps, w.time, w.last_dt
+        "{},{:.6},{:.4e},{},{:.4e},{di},{de:.4e},{vi},{ve:.4e}",
+        w.steps, w.time, w.last_dt, w.last_limit_reason, w.last_v_max
     );
 }

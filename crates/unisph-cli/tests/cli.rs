@@ -534,3 +534,62 @@ fn validate_lists_cases_refuses_unknown_ones_and_writes_the_curve() {
         assert!(w[1][2] >= w[0][2] && w[1][2] < 6.0, "{csv}");
     }
 }
+
+/// `--log-steps` writes one line per step: the times add up, every Δt keeps the CFL condition
+/// with the logged v_max, and the steps logged as CFL-limited meet it exactly.
+#[test]
+fn the_step_log_names_what_limited_each_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.json");
+    // DFSPH, the block thrown at 10 m/s, so that the advection CFL sets some of the steps.
+    let text = variant(r#""wcsph""#, r#""dfsph""#).replacen(
+        r#""max": [0.5, 0.5, 0.5] }"#,
+        r#""max": [0.5, 0.5, 0.5], "velocity": [10, 0, 0] }"#,
+        1,
+    );
+    std::fs::write(&scene, text).unwrap();
+    let log = dir.path().join("steps.csv");
+    let out = unisph(&[
+        "run",
+        scene.to_str().unwrap(),
+        "-o",
+        dir.path().join("out").to_str().unwrap(),
+        "--log-steps",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (time, dt, limit, v_max) = (col("time"), col("dt"), col("limit"), col("v_max"));
+    let (mut t, mut steps, mut cfl) = (0.0f64, 0, 0);
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), header.len(), "{line}");
+        let num = |k: usize| f[k].parse::<f64>().unwrap();
+        t += num(dt);
+        assert!((num(time) - t).abs() < 1e-5, "{line}: time {t} expected");
+        assert!(!f[limit].is_empty(), "{line}");
+        // Every step keeps the CFL condition, Δt ≤ 0.4 d / v_max (d = 2 × 0.05 m, the default
+        // Courant number 0.4); the steps it limited meet it exactly unless shortened to land on
+        // a frame. Δt is printed to 5 digits.
+        let bound = 0.4 * 0.1 / num(v_max);
+        assert!(num(dt) <= bound * (1.0 + 1e-4), "{line}: Δt above {bound}");
+        if f[limit] == "advection CFL" && (num(dt) / bound - 1.0).abs() < 1e-4 {
+            cfl += 1;
+        }
+        steps += 1;
+    }
+    assert!(
+        steps > 10 && (t - 0.1).abs() < 1e-6,
+        "{steps} steps to {t} s"
+    );
+    assert!(cfl > 0, "no step set by the advection CFL");
+    eprintln!("{steps} steps, {cfl} limited by the advection CFL");
+}

@@ -103,10 +103,12 @@ impl World {
         let dt = prof.time("time step", || {
             let v_max = parallel::max(self.particles.len(), |i| self.particles.v[i].length());
             let a_max = parallel::max(self.particles.len(), |i| self.particles.a[i].length());
+            self.last_v_max = v_max;
             self.time_step(v_max, a_max, max_dt)
         })?;
         let (dt, limit) = dt;
-        self.last_limit = limit;
+        self.last_limit = limit.dt;
+        self.last_limit_reason = limit.reason;
         if implicit {
             prof.time("integrate", || self.advance_velocity(dt));
             self.stats.density = prof.time("pressure/density solve", || self.density_solve(dt));
@@ -236,7 +238,7 @@ impl World {
     /// and two stability limits away, the frame is reached in two equal steps, so no step is
     /// tiny (an implicit solver corrects the density error of a tiny step with huge velocities).
     /// Returns the step and the stability limit, which bounds the next step's growth.
-    fn time_step(&self, v_max: Real, a_max: Real, max_dt: Real) -> Result<(Real, Real), SimError> {
+    fn time_step(&self, v_max: Real, a_max: Real, max_dt: Real) -> Result<(Real, Limit), SimError> {
         let s = &self.settings;
         let ts = &s.time_step;
         let (d, h) = (self.spacing(), s.support_radius);
@@ -296,7 +298,7 @@ impl World {
         } else {
             lim.dt
         };
-        Ok((dt, lim.dt))
+        Ok((dt, lim))
     }
 
     /// Stop on the first non-finite or runaway value, naming the particle by its creation index.

@@ -62,6 +62,10 @@ pub struct World {
     pub last_dt: Real,
     /// The stability limit of the last step (s), before frame alignment.
     pub last_limit: Real,
+    /// What set that limit ("advection CFL", "step growth", ...).
+    pub last_limit_reason: &'static str,
+    /// The fastest dynamic particle's speed when the last step was chosen (m/s).
+    pub last_v_max: Real,
     pub profile: Profile,
     /// What the pressure solvers did in the last step.
     pub stats: StepStats,
@@ -117,6 +121,8 @@ impl World {
             steps: 0,
             last_dt: 0.0,
             last_limit: 0.0,
+            last_limit_reason: "",
+            last_v_max: 0.0,
             profile: Profile::default(),
             stats: StepStats::default(),
             pressure_system: PressureSystem::default(),
