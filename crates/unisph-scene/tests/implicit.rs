@@ -111,8 +111,8 @@ fn hydrostatic(method: &str) {
     }
     eprintln!("{method}: worst layer deviation {worst:.4}, {watch:?}");
     // Issue #3: hydrostatic pressure within 2 % of ρ g (H − y) below the top two layers, the
-    // floor layer included. Measured: DFSPH worst 1.52 % (third layer 0.985), IISPH 1.24 % (third
-    // layer 1.010). DFSPH's pressure is both solves' (see `Particles::pressure`); the density
+    // floor layer included. Measured: DFSPH worst 1.52 % (third layer 0.985), IISPH 0.82 % (third
+    // layer 1.007). DFSPH's pressure is both solves' (see `Particles::pressure`); the density
     // solve's alone reads 0.978 in the third layer and about 0.45 % low further down. Measured
     // over 1.5–2.0 s instead, while the column still moves, the third layer read 0.975 (DFSPH,
     // density solve alone) and 1.025 (IISPH).

@@ -146,6 +146,9 @@ impl Dfsph {
             dt,
             js,
             warm,
+            // Every row warm-started: starting only the compressed ones (SPlisHSPlasH's rule, as
+            // IISPH does) left the resting column 4-6 % below hydrostatic in every layer.
+            false,
             CompressionOnly::Deficient(MIN_DIVERGENCE_NEIGHBORS),
         );
         // The pressure that acted over the step is both solves' together: the divergence solve

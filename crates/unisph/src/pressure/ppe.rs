@@ -619,8 +619,9 @@ pub enum CompressionOnly {
 /// last step's pressure p (in `p.density_warm_start`), not its q: a fluid at rest needs the same p at any
 /// Δt, while q = p Δt² would be off by (Δt_new/Δt_old)² whenever the step size changes.
 /// Where `compression_only` applies, the source is min(s_i, 0): a particle below rest density
-/// does not lend its deficit to its neighbours (see `dfsph.rs`, `iisph.rs`). The wall rows take
-/// part, warm-started the same way.
+/// does not lend its deficit to its neighbours (see `dfsph.rs`, `iisph.rs`). With
+/// `warm_compressed_only` only the rows whose source is a compression start from the last
+/// pressure, the others from zero. The wall rows take part, from `warm` × their last pressure.
 #[allow(clippy::too_many_arguments)]
 pub fn correct_density(
     sys: &mut PressureSystem,
@@ -631,6 +632,7 @@ pub fn correct_density(
     dt: Real,
     js: JacobiSettings,
     warm: Real,
+    warm_compressed_only: bool,
     compression_only: CompressionOnly,
 ) -> SolveReport {
     let (density, rest_density) = (&p.density, &p.rest_density);
@@ -652,6 +654,16 @@ pub fn correct_density(
     sys.begin_walls(&p.v, dt, warm);
     let mut q = std::mem::take(&mut sys.unknown);
     sys.warm_start(&p.density_warm_start, warm * dt * dt, &mut q);
+    if warm_compressed_only {
+        q.par_iter_mut()
+            .with_min_len(CHUNK)
+            .zip(sys.source.par_iter())
+            .for_each(|(q, &s)| {
+                if s >= 0.0 {
+                    *q = 0.0;
+                }
+            });
+    }
     let report = sys.solve(ff, fb, &p.material, material_count, &mut q, js);
     sys.end_walls(dt);
     let inv_dt = 1.0 / dt;
