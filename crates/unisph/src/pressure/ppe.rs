@@ -616,8 +616,8 @@ pub enum CompressionOnly {
 /// The constant-density solve both DFSPH and IISPH end with. On entry `p.v` holds the predicted
 /// velocities v* = v + Δt a_nonpressure; on return the pressure-corrected ones. Source
 /// s_i = 1 − ρ̃_i − Δt D_i(v*) (METHODS' ρ̃*), unknown q = p Δt². The warm start is `warm` × the
-/// last step's pressure p (in `p.density_warm_start`), not its q: a fluid at rest needs the same p at any
-/// Δt, while q = p Δt² would be off by (Δt_new/Δt_old)² whenever the step size changes.
+/// last step's pressure p (in `p.density_warm_start`), not its q: a fluid at rest needs the same
+/// p at any Δt, while q = p Δt² would be off by (Δt_new/Δt_old)² whenever the step size changes.
 /// Where `compression_only` applies, the source is min(s_i, 0): a particle below rest density
 /// does not lend its deficit to its neighbours (see `dfsph.rs`, `iisph.rs`). With
 /// `warm_compressed_only` only the rows whose source is a compression start from the last
