@@ -187,6 +187,53 @@ fn malformed_scenes_are_refused_with_their_path() {
             ),
             vec!["output.attributes[1]", "unknown variant `vorticity`"],
         ),
+        (
+            "periodic_not_whole_spacings",
+            variant(
+                r#""pressure": { "method": "wcsph" } }"#,
+                r#""pressure": { "method": "wcsph" }, "periodic": { "x": [0, 1.03] } }"#,
+            ),
+            vec![
+                "simulation.periodic.x",
+                "whole number of particle spacings",
+                "max = 1",
+            ],
+        ),
+        (
+            "periodic_too_short",
+            variant(
+                r#""pressure": { "method": "wcsph" } }"#,
+                r#""pressure": { "method": "wcsph" }, "periodic": { "z": [0, 0.3] } }"#,
+            ),
+            vec!["simulation.periodic.z", "at least twice the support radius"],
+        ),
+        (
+            "periodic_reversed",
+            variant(
+                r#""pressure": { "method": "wcsph" } }"#,
+                r#""pressure": { "method": "wcsph" }, "periodic": { "y": [1, 0] } }"#,
+            ),
+            vec!["simulation.periodic.y", "min < max"],
+        ),
+        (
+            "peer2015_shear_reduction_above_one",
+            variant(
+                r#""density": 1000 }"#,
+                r#""density": 1000, "viscosity": { "method": "peer2015", "shear_reduction": 2 } }"#,
+            ),
+            vec![
+                "materials.water.viscosity.shear_reduction",
+                "fraction in [0, 1]",
+            ],
+        ),
+        (
+            "takahashi2015_negative_viscosity",
+            variant(
+                r#""density": 1000 }"#,
+                r#""density": 1000, "viscosity": { "method": "takahashi2015", "dynamic_viscosity": -1 } }"#,
+            ),
+            vec!["materials.water.viscosity.dynamic_viscosity"],
+        ),
     ];
     assert!(cases.len() >= 10);
     for (name, text, needles) in &cases {

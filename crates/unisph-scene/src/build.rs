@@ -2,9 +2,11 @@
 
 use std::path::Path;
 
+use unisph::boundary::WallSurface;
 use unisph::elasticity::{Elastic, ElasticBody, ElasticityMethod, Peer2018, Solenthaler2007};
 use unisph::kernel::KernelKind;
 use unisph::particles::Particles;
+use unisph::periodic::Periodic;
 use unisph::pressure::{Dfsph, Iisph, PressureMethod, Wcsph};
 use unisph::timestep::TimeStepSettings;
 use unisph::viscosity::ViscosityMethod;
@@ -14,7 +16,8 @@ use unisph::{Real, Vec3, World};
 use crate::error::{join, SceneError};
 use crate::sample;
 use crate::schema::{
-    Attribute, BodyMotion, Elasticity, Format, KernelName, Object, Pressure, Scene, Viscosity,
+    Attribute, BodyMotion, Elasticity, Format, KernelName, Object, PeriodicAxes, Pressure, Scene,
+    Viscosity,
 };
 
 /// What a run needs beside the world.
@@ -161,28 +164,58 @@ fn viscosity(
             nu: kinematic("dynamic_viscosity", s.dynamic_viscosity)?,
         },
         Viscosity::Weiler2018(s) => {
-            let tolerance = s.tolerance;
-            if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 1.0) {
-                return Err(SceneError::at(
-                    join(path, "tolerance"),
-                    format!("expected a number in (0, 1), found {tolerance}"),
-                ));
-            }
-            if s.max_iterations == 0 {
-                return Err(SceneError::at(
-                    join(path, "max_iterations"),
-                    "expected at least 1 iteration, found 0",
-                ));
-            }
+            let tolerance = cg_stop(path, s.tolerance, s.max_iterations)?;
             ViscosityMethod::Weiler2018(unisph::viscosity::Weiler2018 {
                 mu: non_negative(&join(path, "dynamic_viscosity"), s.dynamic_viscosity)? as Real,
                 boundary_mu: non_negative(&join(path, "boundary_viscosity"), s.boundary_viscosity)?
                     as Real,
-                tolerance: tolerance as Real,
+                tolerance,
+                max_iterations: s.max_iterations,
+            })
+        }
+        Viscosity::Peer2015(s) => {
+            let tolerance = cg_stop(path, s.tolerance, s.max_iterations)?;
+            let xi = s.shear_reduction;
+            if !(xi.is_finite() && (0.0..=1.0).contains(&xi)) {
+                return Err(SceneError::at(
+                    join(path, "shear_reduction"),
+                    format!("expected a fraction in [0, 1], found {xi}"),
+                ));
+            }
+            ViscosityMethod::Peer2015(unisph::viscosity::Peer2015 {
+                shear_reduction: xi as Real,
+                tolerance,
+                max_iterations: s.max_iterations,
+            })
+        }
+        Viscosity::Takahashi2015(s) => {
+            let tolerance = cg_stop(path, s.tolerance, s.max_iterations)?;
+            ViscosityMethod::Takahashi2015(unisph::viscosity::Takahashi2015 {
+                mu: non_negative(&join(path, "dynamic_viscosity"), s.dynamic_viscosity)? as Real,
+                no_slip: s.no_slip,
+                tolerance,
                 max_iterations: s.max_iterations,
             })
         }
     })
+}
+
+/// The CG stopping rule of an implicit viscosity block: tolerance in (0, 1), at least one
+/// iteration.
+fn cg_stop(path: &str, tolerance: f64, max_iterations: u32) -> Result<Real, SceneError> {
+    if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 1.0) {
+        return Err(SceneError::at(
+            join(path, "tolerance"),
+            format!("expected a number in (0, 1), found {tolerance}"),
+        ));
+    }
+    if max_iterations == 0 {
+        return Err(SceneError::at(
+            join(path, "max_iterations"),
+            "expected at least 1 iteration, found 0",
+        ));
+    }
+    Ok(tolerance as Real)
 }
 
 fn elasticity(
@@ -429,6 +462,7 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         ));
     }
     let pressure = Pressure::parse(&sim.pressure, "simulation.pressure")?;
+    let periodic = periodic_axes(&sim.periodic, d, h)?;
 
     if scene.materials.is_empty() {
         return Err(SceneError::at(
@@ -464,6 +498,9 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
     let mut particles = Particles::default();
     let mut boundary: Vec<Vec3> = Vec::new();
     let mut lattice_walls: Vec<Vec3> = Vec::new();
+    // Per sample of `boundary` and of `lattice_walls`: where the wall's surface is (see
+    // `WallSurface`) and its surface velocity.
+    let (mut boundary_surface, mut lattice_surface) = (Vec::new(), Vec::new());
     let implicit = !matches!(pressure, Pressure::Wcsph(_));
     let mut counts = vec![0usize; materials.len()];
     let mut bodies: Vec<ElasticBody> = Vec::new();
@@ -510,16 +547,57 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
                 // 6.2 % with lattice volumes, tests/wcsph.rs).
                 let pts =
                     sample::box_container(b.min, b.max, d, d, b.layers, b.open_top.then_some(up));
-                let dst = if implicit {
-                    &mut lattice_walls
+                let (dst, surf) = if implicit {
+                    (&mut lattice_walls, &mut lattice_surface)
                 } else {
-                    &mut boundary
+                    (&mut boundary, &mut boundary_surface)
                 };
                 dst.extend(pts.iter().map(|p| vec3(*p)));
+                // The fluid side of a container wall is its inner box: the nearest point of it.
+                surf.extend(pts.iter().map(|p| {
+                    let q = vec3(*p);
+                    let inner = q.clamp(vec3(b.min), vec3(b.max));
+                    WallSurface::behind(inner - q, Vec3::ZERO)
+                }));
+            }
+            Object::WallBlock(w) => {
+                ordered_box(&path, w.min, w.max)?;
+                let velocity = vec3(finite3(&join(&path, "velocity"), w.velocity)?);
+                let pts = sample::fill_box(w.min, w.max, d);
+                if pts.is_empty() {
+                    return Err(SceneError::at(
+                        &path,
+                        format!("the wall block holds no sample: each side must be at least the spacing d = 2r = {d} m"),
+                    ));
+                }
+                let (dst, surf) = if implicit {
+                    (&mut lattice_walls, &mut lattice_surface)
+                } else {
+                    (&mut boundary, &mut boundary_surface)
+                };
+                dst.extend(pts.iter().map(|p| vec3(*p)));
+                // The fluid is outside the block: the nearest face, leaving out the faces of
+                // periodic axes (a plate spanning the period has none there).
+                surf.extend(pts.iter().map(|p| {
+                    let mut best = (f64::INFINITY, Vec3::ZERO);
+                    for a in (0..3).filter(|&a| !periodic.is_periodic(a)) {
+                        for (dist, sign) in [(p[a] - w.min[a], -1.0), (w.max[a] - p[a], 1.0)] {
+                            if dist < best.0 {
+                                let mut n = Vec3::ZERO;
+                                n[a] = sign;
+                                best = (dist, n * dist as Real);
+                            }
+                        }
+                    }
+                    WallSurface::behind(best.1, velocity)
+                }));
             }
             Object::MeshWall(m) => {
                 let mesh = load_mesh(dir, &m.path, m.scale, m.translation, &path)?;
-                boundary.extend(sample::mesh_surface(&mesh, d).iter().map(|p| vec3(*p)));
+                let pts = sample::mesh_surface(&mesh, d);
+                boundary.extend(pts.iter().map(|p| vec3(*p)));
+                // Mesh samples lie on the surface itself.
+                boundary_surface.extend(pts.iter().map(|_| WallSurface::default()));
             }
             Object::ElasticBlock(b) => {
                 ordered_box(&path, b.min, b.max)?;
@@ -671,6 +749,7 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
             distance: contact_distance as Real,
             ..Default::default()
         },
+        periodic,
     };
     let boundary_particles = boundary.len() + lattice_walls.len();
     let mut world = World::new(
@@ -681,6 +760,15 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         lattice_walls,
     )
     .map_err(|e| SceneError::at("", e.to_string()))?;
+    // Surface samples come first in the boundary set, then the lattice samples.
+    boundary_surface.extend(lattice_surface);
+    world.boundary.set_surfaces(boundary_surface);
+    if periodic.any() && !bodies.is_empty() {
+        return Err(SceneError::at(
+            "simulation.periodic",
+            "elastic bodies cannot live in a periodic domain yet: remove the periodic axes or the elastic objects",
+        ));
+    }
     let mut left_out = 0;
     if implicit {
         let mut out = world.start_overlaps(START_OVERLAP);
@@ -754,6 +842,48 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         config,
         summary,
     })
+}
+
+/// The periodic axes: each period a whole number of spacings `d` and at least 2`h`.
+fn periodic_axes(axes: &PeriodicAxes, d: f64, h: f64) -> Result<Periodic, SceneError> {
+    let mut out = [None; 3];
+    for (a, (name, axis)) in [("x", axes.x), ("y", axes.y), ("z", axes.z)]
+        .into_iter()
+        .enumerate()
+    {
+        let Some([lo, hi]) = axis else { continue };
+        let path = format!("simulation.periodic.{name}");
+        if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+            return Err(SceneError::at(
+                &path,
+                format!("expected [min, max] with min < max, found [{lo}, {hi}]"),
+            ));
+        }
+        let cells = (hi - lo) / d;
+        if (cells - cells.round()).abs() > 1e-6 * cells.max(1.0) {
+            let n = cells.round().max(1.0);
+            return Err(SceneError::at(
+                &path,
+                format!(
+                    "the period {} m must be a whole number of particle spacings d = 2r = {d} m, e.g. max = {}",
+                    hi - lo,
+                    lo + n * d
+                ),
+            ));
+        }
+        if hi - lo < 2.0 * h {
+            return Err(SceneError::at(
+                &path,
+                format!(
+                    "the period {} m must be at least twice the support radius, {} m",
+                    hi - lo,
+                    2.0 * h
+                ),
+            ));
+        }
+        out[a] = Some((lo as Real, hi as Real));
+    }
+    Ok(Periodic::new(out))
 }
 
 fn dedup<T: PartialEq + Copy>(v: &[T]) -> Vec<T> {

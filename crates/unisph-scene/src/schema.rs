@@ -67,6 +67,24 @@ pub struct Simulation {
     /// this distance. Acts only in scenes with elastic bodies.
     #[serde(default = "default_contact_distance")]
     pub contact_distance: f64,
+    /// Periodic axes: a particle leaving through one face of a named axis comes back through the
+    /// other, and neighbours see each other across the faces (channel flows, shear flows).
+    #[serde(default)]
+    pub periodic: PeriodicAxes,
+}
+
+/// The periodic axes of the domain, each as `[min, max]` (m). The period max − min must be a whole
+/// number of particle spacings d (so the lattice closes across the faces) and at least twice the
+/// support radius. Elastic bodies cannot live in a periodic domain yet.
+#[derive(Deserialize, JsonSchema, Debug, Clone, Default)]
+#[serde(deny_unknown_fields)]
+pub struct PeriodicAxes {
+    #[serde(default)]
+    pub x: Option<[f64; 2]>,
+    #[serde(default)]
+    pub y: Option<[f64; 2]>,
+    #[serde(default)]
+    pub z: Option<[f64; 2]>,
 }
 
 fn default_frame_rate() -> f64 {
@@ -381,8 +399,51 @@ tagged!(
         /// Weiler et al. 2018: the standard Laplacian solved implicitly (CG, block Jacobi); for
         /// high viscosity, with no time-step limit of its own.
         "weiler2018" => Weiler2018(Weiler2018Spec),
+        /// Takahashi et al. 2015: the viscous stress of the velocity gradient solved implicitly
+        /// (CG, two neighbour passes per product); no time-step limit of its own.
+        "takahashi2015" => Takahashi2015(Takahashi2015Spec),
+        /// Peer et al. 2015: removes a fraction of the shear per step (CG); not a Newtonian
+        /// viscosity, and its parameter is dimensionless.
+        "peer2015" => Peer2015(Peer2015Spec),
     }
 );
+
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct Peer2015Spec {
+    /// ξ, the fraction of the shear removed per step (dimensionless, in [0, 1]; 1 = as viscous
+    /// as the method goes). The method has no viscosity coefficient: ξ is not a viscosity in
+    /// Pa·s, and its effect depends on the step size.
+    pub shear_reduction: f64,
+    /// CG stops when the residual is below this fraction of the right-hand side
+    /// (dimensionless, in (0, 1)).
+    #[serde(default = "default_viscosity_tolerance")]
+    pub tolerance: f64,
+    /// Most CG iterations per step.
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: u32,
+}
+
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct Takahashi2015Spec {
+    /// Dynamic viscosity μ (Pa·s), ≥ 0.
+    pub dynamic_viscosity: f64,
+    /// Walls hold the fluid at their surface velocity (no slip); false = free slip.
+    #[serde(default = "default_true")]
+    pub no_slip: bool,
+    /// CG stops when the residual is below this fraction of the right-hand side M v*
+    /// (dimensionless, in (0, 1)).
+    #[serde(default = "default_viscosity_tolerance")]
+    pub tolerance: f64,
+    /// Most CG iterations per step.
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: u32,
+}
+
+fn default_true() -> bool {
+    true
+}
 
 #[derive(Deserialize, JsonSchema, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -499,6 +560,9 @@ tagged!(
         "box_container" => BoxContainer(BoxContainerSpec),
         /// A static wall sampled from a Wavefront OBJ triangle mesh.
         "mesh_wall" => MeshWall(MeshWallSpec),
+        /// A solid box of wall samples on the lattice of spacing d (a plate, a floor), optionally
+        /// with a surface velocity.
+        "wall_block" => WallBlock(WallBlockSpec),
         /// An elastic body: a box filled on a cubic lattice of spacing d.
         "elastic_block" => ElasticBlock(ElasticBlockSpec),
         /// An elastic body: the inside of a closed OBJ triangle mesh, on a cubic lattice of
@@ -591,6 +655,20 @@ pub struct BoxContainerSpec {
 
 fn default_layers() -> u32 {
     2
+}
+
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct WallBlockSpec {
+    /// Lower corner (m).
+    pub min: [f64; 3],
+    /// Upper corner (m).
+    pub max: [f64; 3],
+    /// Surface velocity (m/s). The samples stay in place: this is the velocity the viscous wall
+    /// terms see, so it should lie along the wall's surface (a plate sliding in its own plane, as
+    /// in Couette flow; in a periodic domain such a plate is exactly at rest in shape).
+    #[serde(default)]
+    pub velocity: [f64; 3],
 }
 
 #[derive(Deserialize, JsonSchema, Debug, Clone)]

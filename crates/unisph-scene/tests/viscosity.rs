@@ -48,23 +48,24 @@ fn shape(w: &World) -> (Real, Real) {
 const WEILER: &str =
     r#"{ "method": "weiler2018", "dynamic_viscosity": 1000, "boundary_viscosity": 1000 }"#;
 
-#[test]
-fn implicit_viscosity_is_stable_at_the_pressure_step_where_explicit_needs_a_hundredth_of_it() {
-    // μ = 10³ Pa·s (ν = 1 m²/s). Weiler 2018 for 1 s at whatever step the pressure solver takes.
-    let mut w = slump(WEILER);
+/// Run an implicit method on the slumping block for 1 s at whatever step the pressure solver
+/// takes; every solve converges, nothing moves faster than 0.1 m/s, and the block sags a little
+/// but does not spread like water. Returns the mean step.
+fn implicit_is_stable(viscosity: &str, name: &str) -> Real {
+    let mut w = slump(viscosity);
     let start = shape(&w);
     let (mut steps, mut fastest, mut iterations) = (0u32, 0.0 as Real, 0u32);
     run_until(&mut w, 1.0, |w| {
         steps += 1;
         fastest = fastest.max(w.last_v_max);
         let r = w.stats.viscosity.expect("a viscosity solve every step");
-        assert!(r.converged, "step {}: {r:?}", w.steps);
+        assert!(r.converged, "{name} step {}: {r:?}", w.steps);
         iterations += r.iterations;
     });
     let end = shape(&w);
     let implicit_step = 1.0 / steps as Real;
     println!(
-        "Weiler 2018: {steps} steps (mean {implicit_step:.2e} s), {:.1} CG iterations a step, fastest {fastest:.4} m/s, mean height {:.4} -> {:.4} m, front {:.4} -> {:.4} m",
+        "{name}: {steps} steps (mean {implicit_step:.2e} s), {:.1} CG iterations a step, fastest {fastest:.4} m/s, mean height {:.4} -> {:.4} m, front {:.4} -> {:.4} m",
         iterations as Real / steps as Real,
         start.0,
         end.0,
@@ -72,10 +73,32 @@ fn implicit_viscosity_is_stable_at_the_pressure_step_where_explicit_needs_a_hund
         end.1
     );
     // Stable and at rest after the slump (free fall from the start's compression is ~0.1 m/s at
-    // most), with the block sagging a little but not spreading like water.
-    assert!(fastest < 0.1, "fastest {fastest} m/s");
-    assert!(end.0 > 0.05 && end.0 < start.0, "mean height {} m", end.0);
-    assert!(end.1 < 0.16, "front at {} m", end.1);
+    // most), with the block sagging a little (Peer 2015 at ξ = 1: not at all) but not spreading
+    // like water.
+    assert!(fastest < 0.1, "{name}: fastest {fastest} m/s");
+    assert!(
+        end.0 > 0.05 && end.0 <= start.0 + 1e-4,
+        "{name}: mean height {} m",
+        end.0
+    );
+    assert!(end.1 < 0.16, "{name}: front at {} m", end.1);
+    implicit_step
+}
+
+const TAKAHASHI: &str = r#"{ "method": "takahashi2015", "dynamic_viscosity": 1000 }"#;
+/// Peer 2015 has no viscosity in Pa·s: ξ = 1 removes all the shear it measures each step.
+const PEER: &str = r#"{ "method": "peer2015", "shear_reduction": 1 }"#;
+
+#[test]
+fn takahashi2015_and_peer2015_are_stable_at_the_pressure_step() {
+    implicit_is_stable(TAKAHASHI, "takahashi2015");
+    implicit_is_stable(PEER, "peer2015");
+}
+
+#[test]
+fn implicit_viscosity_is_stable_at_the_pressure_step_where_explicit_needs_a_hundredth_of_it() {
+    // μ = 10³ Pa·s (ν = 1 m²/s). Weiler 2018 for 1 s at whatever step the pressure solver takes.
+    let implicit_step = implicit_is_stable(WEILER, "weiler2018");
 
     // The explicit standard Laplacian at the same ν: its own limit 0.125 (h/2)²/ν sets the step,
     // and it is stable there (over 0.02 s).
@@ -106,15 +129,21 @@ fn implicit_viscosity_is_stable_at_the_pressure_step_where_explicit_needs_a_hund
 fn a_viscous_fluid_at_rest_stays_at_rest() {
     // The same block filling the bottom of a box as wide as itself, μ = 10³ Pa·s, left to
     // settle for 0.5 s; over the next 0.5 s no particle moves faster than 1 % of the CFL
-    // velocity λ d / Δt_max = 0.4 · 0.015 / 0.005 = 1.2 m/s.
-    let mut w = block(WEILER, 0.12);
-    run_until(&mut w, 0.5, |_| {});
-    let mut fastest: Real = 0.0;
-    run_until(&mut w, 1.0, |w| fastest = fastest.max(w.last_v_max));
-    let cfl_speed = 0.4 * 0.015 / 0.005;
-    println!(
-        "at rest: fastest {fastest:.2e} m/s, {:.3} % of the CFL velocity",
-        100.0 * fastest / cfl_speed
-    );
-    assert!(fastest < 0.01 * cfl_speed, "fastest {fastest} m/s");
+    // velocity λ d / Δt_max = 0.4 · 0.015 / 0.005 = 1.2 m/s. Each implicit method.
+    for (name, viscosity) in [
+        ("weiler2018", WEILER),
+        ("takahashi2015", TAKAHASHI),
+        ("peer2015", PEER),
+    ] {
+        let mut w = block(viscosity, 0.12);
+        run_until(&mut w, 0.5, |_| {});
+        let mut fastest: Real = 0.0;
+        run_until(&mut w, 1.0, |w| fastest = fastest.max(w.last_v_max));
+        let cfl_speed = 0.4 * 0.015 / 0.005;
+        println!(
+            "{name} at rest: fastest {fastest:.2e} m/s, {:.3} % of the CFL velocity",
+            100.0 * fastest / cfl_speed
+        );
+        assert!(fastest < 0.01 * cfl_speed, "{name}: fastest {fastest} m/s");
+    }
 }

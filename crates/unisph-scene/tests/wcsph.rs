@@ -17,10 +17,16 @@ fn run_until(world: &mut World, t_end: f64) {
 }
 
 /// A 0.2 × 0.4 × 0.2 m water column (10 × 20 × 10 particles) in a closed 0.2 × 0.6 × 0.2 m box.
+/// Its viscosity only damps the settling. It was μ = μ_b = 10 Pa·s while the Laplacian's
+/// coefficient was the continuum 10 and walls had no no-slip factor; μ = 10 · 10/12.87 and
+/// μ_b = 10 · 10/(12.87 · 2) keep the same damping forces with the lattice coefficient 12.87 and
+/// Morris's factor β = 2 at the first wall layer (`unisph::viscosity::laplacian_coefficient`,
+/// `BoundarySet::no_slip_factor`). The worst layer depends on the arrangement the column settles
+/// into: with μ = μ_b = 10 under the new coefficients it read 5.5 %.
 const COLUMN: &str = r#"{
   "simulation": { "particle_radius": 0.01, "end_time": 2.0, "pressure": { "method": "wcsph" } },
   "materials": { "water": { "density": 1000,
-      "viscosity": { "method": "standard", "dynamic_viscosity": 10, "boundary_viscosity": 10 } } },
+      "viscosity": { "method": "standard", "dynamic_viscosity": 7.77, "boundary_viscosity": 3.885 } } },
   "objects": [
     { "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.2, 0.4, 0.2] },
     { "type": "box_container", "min": [0, 0, 0], "max": [0.2, 0.6, 0.2] }

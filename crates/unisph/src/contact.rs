@@ -28,6 +28,7 @@ use rayon::prelude::*;
 use crate::elasticity::Solids;
 use crate::neighbors::NeighborList;
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::{Real, Vec3};
 
 /// Settings of the guard.
@@ -69,11 +70,13 @@ pub(crate) struct ContactScratch {
 impl ContactGuard {
     /// Apply the guard to `p.v` for a step of `dt` (positions are those the step will move
     /// from); returns the number of pairs it corrected.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn apply(
         &self,
         solids: &Solids,
         p: &mut Particles,
         nb: &NeighborList,
+        per: &Periodic,
         dt: Real,
         spacing: Real,
         scratch: &mut ContactScratch,
@@ -113,7 +116,7 @@ impl ContactGuard {
                     if lj == b || (lj != u32::MAX && j < i) {
                         return None;
                     }
-                    let d = xi - x[j];
+                    let d = per.delta(xi, x[j]);
                     let r = d.length();
                     (r > 0.0 && r - dt * (vi - v[j]).length() < r_c).then(|| Pair {
                         i: i as u32,
@@ -205,7 +208,15 @@ mod tests {
         let before = momentum(&p);
         let guard = ContactGuard::default();
         let dt = 0.01;
-        let n = guard.apply(&s, &mut p, &nb, dt, d, &mut ContactScratch::default());
+        let n = guard.apply(
+            &s,
+            &mut p,
+            &nb,
+            &Periodic::none(),
+            dt,
+            d,
+            &mut ContactScratch::default(),
+        );
         assert_eq!(n, 1);
         // Along the normal (the tangential slip adds a little to the distance).
         let end = (x[1] + p.v[1] * dt - x[0] - p.v[0] * dt).x;
@@ -225,7 +236,15 @@ mod tests {
         let v = [Vec3::new(0.5, 0.0, 0.0), Vec3::new(-0.5, 0.0, 0.0)];
         let (s, mut p, nb) = setup(&x, &v, &[1.0, 1.0], 1, false);
         assert_eq!(
-            guard.apply(&s, &mut p, &nb, dt, d, &mut ContactScratch::default()),
+            guard.apply(
+                &s,
+                &mut p,
+                &nb,
+                &Periodic::none(),
+                dt,
+                d,
+                &mut ContactScratch::default()
+            ),
             0
         );
         assert_eq!(p.v, v);
@@ -233,7 +252,15 @@ mod tests {
         let v = [Vec3::new(5.0, 0.0, 0.0), Vec3::new(-5.0, 0.0, 0.0)];
         let (s, mut p, nb) = setup(&x, &v, &[1.0, 1.0], 2, false);
         assert_eq!(
-            guard.apply(&s, &mut p, &nb, dt, d, &mut ContactScratch::default()),
+            guard.apply(
+                &s,
+                &mut p,
+                &nb,
+                &Periodic::none(),
+                dt,
+                d,
+                &mut ContactScratch::default()
+            ),
             0
         );
         assert_eq!(p.v, v);
@@ -254,8 +281,15 @@ mod tests {
             v.push(-dir * 4.0);
         }
         let (s, mut p, nb) = setup(&x, &v, &[1.0; 5], 1, true);
-        let n =
-            ContactGuard::default().apply(&s, &mut p, &nb, dt, d, &mut ContactScratch::default());
+        let n = ContactGuard::default().apply(
+            &s,
+            &mut p,
+            &nb,
+            &Periodic::none(),
+            dt,
+            d,
+            &mut ContactScratch::default(),
+        );
         assert_eq!(n, 4);
         assert_eq!(p.v[0], Vec3::ZERO);
         for (k, (xk, vk)) in x.iter().zip(&p.v).enumerate().skip(1) {

@@ -16,6 +16,7 @@ pub mod neighbors;
 pub mod overlap;
 pub mod parallel;
 pub mod particles;
+pub mod periodic;
 pub mod pressure;
 pub mod profile;
 pub mod step;

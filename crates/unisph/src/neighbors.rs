@@ -10,6 +10,7 @@
 use rayon::prelude::*;
 
 use crate::parallel::{radix_sort_pairs, SharedMut, CHUNK};
+use crate::periodic::Periodic;
 use crate::{Real, Vec3};
 
 const BITS: u32 = 21;
@@ -73,6 +74,8 @@ pub struct CellGrid {
     cell_start: Vec<u32>,
     /// Open-addressing table: key → cell index.
     table: Vec<u32>,
+    /// Periodic axes: queries near a face also search through their images across it.
+    periodic: Periodic,
 }
 
 /// Compressed-row neighbour lists: the neighbours of query `i` are
@@ -118,8 +121,21 @@ impl CellGrid {
         grid
     }
 
-    /// Rebuild in place, reusing allocations.
+    /// As [`CellGrid::build`], over a domain with periodic axes: `points` must lie inside it.
+    pub fn build_periodic(points: &[Vec3], cell_size: Real, periodic: Periodic) -> Self {
+        let mut grid = CellGrid::default();
+        grid.rebuild_periodic(points, cell_size, periodic);
+        grid
+    }
+
+    /// Rebuild in place, reusing allocations (open axes).
     pub fn rebuild(&mut self, points: &[Vec3], cell_size: Real) {
+        self.rebuild_periodic(points, cell_size, Periodic::none());
+    }
+
+    /// Rebuild in place over a domain with periodic axes.
+    pub fn rebuild_periodic(&mut self, points: &[Vec3], cell_size: Real, periodic: Periodic) {
+        self.periodic = periodic;
         let inv = 1.0 / cell_size;
         self.cell_size = cell_size;
         let n = points.len();
@@ -257,43 +273,56 @@ impl CellGrid {
                 let mut counts = Vec::with_capacity(range.len());
                 let mut idx = Vec::with_capacity(range.len() * 40);
                 let mut runs = Vec::with_capacity(27);
+                let mut image_runs = Vec::with_capacity(27);
+                let mut images = Vec::with_capacity(8);
                 let mut last_key = None;
                 for i in range {
-                    let q = queries[i];
-                    let key = self.key_of_cell(cell_of(q, inv));
-                    if last_key != Some(key) {
-                        self.neighbor_runs(key, &mut runs);
-                        last_key = Some(key);
-                    }
                     let before = idx.len();
                     let skip = if exclude_self { i as u32 } else { u32::MAX };
                     let [sx, sy, sz] = &self.sorted;
-                    for &(s, e) in &runs {
-                        let (s, e) = (s as usize, e as usize);
-                        // Blocks of LANES distance tests (vectorised) give a bit mask of the
-                        // points within `radius`; the set bits are pushed in order. The padding
-                        // at infinity and the mask of the run's length cover the last block.
-                        for start in (s..e).step_by(LANES) {
-                            let (bx, by, bz) = (
-                                &sx[start..start + LANES],
-                                &sy[start..start + LANES],
-                                &sz[start..start + LANES],
-                            );
-                            let mut mask = 0u32;
-                            for l in 0..LANES {
-                                let (dx, dy, dz) = (bx[l] - q.x, by[l] - q.y, bz[l] - q.z);
-                                mask |= u32::from(dx * dx + dy * dy + dz * dz < r2) << l;
+                    // The query itself, then (periodic axes only) its images across near faces.
+                    // A period of at least 2 radius finds each point through one image at most.
+                    self.periodic.images(queries[i], radius, &mut images);
+                    for (m, &shift) in images.iter().enumerate() {
+                        let q = queries[i] + shift;
+                        let key = self.key_of_cell(cell_of(q, inv));
+                        let runs = if m == 0 {
+                            if last_key != Some(key) {
+                                self.neighbor_runs(key, &mut runs);
+                                last_key = Some(key);
                             }
-                            let left = e - start;
-                            if left < LANES {
-                                mask &= (1u32 << left) - 1;
-                            }
-                            while mask != 0 {
-                                let j = self.order[start + mask.trailing_zeros() as usize];
-                                if j != skip {
-                                    idx.push(j);
+                            &runs
+                        } else {
+                            self.neighbor_runs(key, &mut image_runs);
+                            &image_runs
+                        };
+                        for &(s, e) in runs {
+                            let (s, e) = (s as usize, e as usize);
+                            // Blocks of LANES distance tests (vectorised) give a bit mask of the
+                            // points within `radius`; the set bits are pushed in order. The padding
+                            // at infinity and the mask of the run's length cover the last block.
+                            for start in (s..e).step_by(LANES) {
+                                let (bx, by, bz) = (
+                                    &sx[start..start + LANES],
+                                    &sy[start..start + LANES],
+                                    &sz[start..start + LANES],
+                                );
+                                let mut mask = 0u32;
+                                for l in 0..LANES {
+                                    let (dx, dy, dz) = (bx[l] - q.x, by[l] - q.y, bz[l] - q.z);
+                                    mask |= u32::from(dx * dx + dy * dy + dz * dz < r2) << l;
                                 }
-                                mask &= mask - 1;
+                                let left = e - start;
+                                if left < LANES {
+                                    mask &= (1u32 << left) - 1;
+                                }
+                                while mask != 0 {
+                                    let j = self.order[start + mask.trailing_zeros() as usize];
+                                    if j != skip {
+                                        idx.push(j);
+                                    }
+                                    mask &= mask - 1;
+                                }
                             }
                         }
                     }
@@ -461,6 +490,34 @@ mod tests {
         let pts: Vec<Vec3> = (0..5000).map(|_| rng.vec(1.0)).collect();
         let q: Vec<Vec3> = (0..3000).map(|_| rng.vec(1.2) - Vec3::splat(0.1)).collect();
         check(&pts, Some(&q), 0.06);
+    }
+
+    #[test]
+    fn periodic_axes_find_neighbours_across_the_faces() {
+        let per = Periodic::new([Some((0.0, 1.0)), None, Some((-0.25, 0.25))]);
+        let mut rng = Rng(19);
+        let pts: Vec<Vec3> = (0..8000)
+            .map(|_| per.wrap(rng.vec(1.0) - Vec3::new(0.0, 0.0, 0.3)))
+            .collect();
+        let h = 0.09;
+        let grid = CellGrid::build_periodic(&pts, h, per);
+        let list = grid.neighbors(&pts, h, true);
+        let mut across = 0;
+        for (i, q) in pts.iter().enumerate() {
+            let mut got = list.of(i).to_vec();
+            got.sort_unstable();
+            let expected: Vec<u32> = (0..pts.len() as u32)
+                .filter(|&j| {
+                    j as usize != i && per.delta(pts[j as usize], *q).length_squared() < h * h
+                })
+                .collect();
+            assert_eq!(got, expected, "query {i}");
+            across += got
+                .iter()
+                .filter(|&&j| (pts[j as usize] - *q).length() >= h)
+                .count();
+        }
+        assert!(across > 1000, "only {across} pairs across a face");
     }
 
     #[test]

@@ -36,7 +36,7 @@ impl World {
         self.compute_density(k);
         let d = self.spacing();
         let limit = d * d * d / lattice_volume(k, d) * (1.0 + tolerance);
-        let p = &self.particles;
+        let (p, per) = (&self.particles, &self.settings.periodic);
         let mut rho: Vec<Real> = (0..n).map(|i| p.density[i] / p.rest_density[i]).collect();
         // Always the most compressed next (a max-heap with lazy updates: an entry whose density
         // has changed since it was pushed is skipped). Taking them in their starting order instead
@@ -59,7 +59,7 @@ impl World {
                 if out[j] {
                     continue;
                 }
-                rho[j] -= p.rest_volume[i] * k.value(p.x[j] - p.x[i]);
+                rho[j] -= p.rest_volume[i] * k.value(per.delta(p.x[j], p.x[i]));
                 if rho[j] > limit {
                     heap.push(key(rho[j], j));
                 }

@@ -12,7 +12,7 @@ use crate::parallel::{self, CHUNK};
 use crate::pressure::{PressureMethod, SolveReport, StepStats};
 use crate::profile::Profile;
 use crate::timestep::{tightest, Limit};
-use crate::viscosity::{standard, xsph};
+use crate::viscosity::{standard, xsph, ViscosityMethod};
 use crate::world::World;
 use crate::{Real, SimError, Vec3};
 
@@ -82,6 +82,7 @@ impl World {
                     &nb.fluid,
                     &nb.boundary,
                     &self.boundary,
+                    &self.settings.periodic,
                 )
             });
         }
@@ -111,6 +112,7 @@ impl World {
         self.last_limit_reason = limit.reason;
         if self.materials.iter().any(|m| m.viscosity.is_implicit()) {
             let methods: Vec<_> = self.materials.iter().map(|m| m.viscosity).collect();
+            let c = self.laplacian;
             self.stats.viscosity = prof.time("viscosity (implicit)", || {
                 crate::viscosity::weiler2018::solve(
                     k,
@@ -119,10 +121,42 @@ impl World {
                     &self.neighbors.fluid,
                     &self.neighbors.boundary,
                     &self.boundary,
+                    &self.settings.periodic,
+                    c,
                     dt,
                     &mut self.viscosity_system,
                 )
             });
+            let takahashi = prof.time("viscosity (implicit)", || {
+                crate::viscosity::takahashi2015::solve(
+                    k,
+                    &methods,
+                    &mut self.particles,
+                    &self.neighbors.fluid,
+                    &self.neighbors.boundary,
+                    &self.boundary,
+                    &self.settings.periodic,
+                    c,
+                    dt,
+                    &mut self.takahashi_system,
+                )
+            });
+            let peer = prof.time("viscosity (implicit)", || {
+                crate::viscosity::peer2015::solve(
+                    k,
+                    &methods,
+                    &mut self.particles,
+                    &self.neighbors.fluid,
+                    &self.neighbors.boundary,
+                    &self.boundary,
+                    &self.settings.periodic,
+                    dt,
+                    &mut self.peer_system,
+                )
+            });
+            for r in [takahashi, peer].into_iter().flatten() {
+                self.stats.viscosity = crate::elasticity::merge(self.stats.viscosity, r);
+            }
         }
         if !self.solids.is_empty() {
             self.stats.elasticity = self.elastic_accelerations(dt, prof);
@@ -144,6 +178,7 @@ impl World {
                     &self.solids,
                     &mut self.particles,
                     &self.neighbors.fluid,
+                    &self.settings.periodic,
                     dt,
                     spacing,
                     &mut self.contact_scratch,
@@ -157,7 +192,10 @@ impl World {
     pub(crate) fn search(&mut self, h: Real, prof: &mut Profile) {
         let nb = &mut self.neighbors;
         let x = &self.particles.x;
-        prof.time("neighbour search/grid", || nb.grid.rebuild(x, h));
+        let per = self.settings.periodic;
+        prof.time("neighbour search/grid", || {
+            nb.grid.rebuild_periodic(x, h, per)
+        });
         prof.time("neighbour search/fluid", || {
             nb.grid.neighbors_into(x, h, true, &mut nb.fluid)
         });
@@ -172,10 +210,11 @@ impl World {
     pub(crate) fn compute_density<K: Kernel>(&mut self, k: &K) {
         let p = &mut self.particles;
         let (x, vol, rho0) = (&p.x, &p.rest_volume, &p.rest_density);
-        let (ff, fb, b) = (
+        let (ff, fb, b, per) = (
             &self.neighbors.fluid,
             &self.neighbors.boundary,
             &self.boundary,
+            &self.settings.periodic,
         );
         p.density
             .par_iter_mut()
@@ -184,10 +223,10 @@ impl World {
             .for_each(|(i, rho)| {
                 let mut s = vol[i] * k.w_zero();
                 for &j in ff.of(i) {
-                    s += vol[j as usize] * k.value(x[i] - x[j as usize]);
+                    s += vol[j as usize] * k.value(per.delta(x[i], x[j as usize]));
                 }
                 for &bj in fb.of(i) {
-                    s += b.volume[bj as usize] * k.value(x[i] - b.x[bj as usize]);
+                    s += b.volume[bj as usize] * k.value(per.delta(x[i], b.x[bj as usize]));
                 }
                 *rho = rho0[i] * s;
             });
@@ -209,6 +248,8 @@ impl World {
             &nb.fluid,
             &nb.boundary,
             &self.boundary,
+            &self.settings.periodic,
+            self.laplacian,
         );
     }
 
@@ -261,6 +302,7 @@ impl World {
                 &nb.boundary,
                 &self.boundary,
                 self.settings.gravity,
+                &self.settings.periodic,
             );
         }
     }
@@ -278,11 +320,12 @@ impl World {
     fn advance_position<K: Kernel>(&mut self, k: &K, dt: Real) {
         let p = &mut self.particles;
         let c: Vec<Real> = self.materials.iter().map(|m| m.xsph).collect();
-        xsph::apply(k, &c, p, &self.neighbors.fluid, &mut self.scratch);
+        let per = self.settings.periodic;
+        xsph::apply(k, &c, p, &self.neighbors.fluid, &per, &mut self.scratch);
         p.x.par_iter_mut()
             .with_min_len(CHUNK)
             .zip(p.v.par_iter())
-            .for_each(|(x, v)| *x += *v * dt);
+            .for_each(|(x, v)| *x = per.wrap(*x + *v * dt));
     }
 
     /// The tightest stability limit (METHODS.md §3), at most `max_dt`.
@@ -319,10 +362,16 @@ impl World {
                 reason: "force limit",
             });
         }
+        // The standard Laplacian's lattice coefficient C (10 in the continuum) scales its
+        // stiffness, and so the step it allows.
+        let c = self.laplacian;
         let nu = self
             .materials
             .iter()
-            .map(|m| m.viscosity.max_nu())
+            .map(|m| match m.viscosity {
+                ViscosityMethod::Standard { .. } => m.viscosity.max_nu() * c / 10.0,
+                v => v.max_nu(),
+            })
             .fold(0.0, Real::max);
         if nu > 0.0 {
             limits.push(Limit {

@@ -6,10 +6,11 @@ use crate::elasticity::{ElasticBody, ElasticityMethod, Solids};
 use crate::kernel::{CubicSpline, KernelKind, WendlandC2};
 use crate::neighbors::{CellGrid, NeighborList};
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::pressure::{PressureMethod, PressureSystem, StepStats};
 use crate::profile::Profile;
 use crate::timestep::TimeStepSettings;
-use crate::viscosity::ViscosityMethod;
+use crate::viscosity::{laplacian_coefficient, ViscosityMethod};
 use crate::{Real, SimError, Vec3};
 
 /// A material: what its particles are made of.
@@ -43,6 +44,8 @@ pub struct Settings {
     pub max_speed: Real,
     /// The minimum-distance guard between bodies (see `contact`).
     pub contact: crate::contact::ContactGuard,
+    /// Periodic axes of the domain (see `periodic`).
+    pub periodic: Periodic,
 }
 
 /// Neighbour lists of the dynamic particles: dynamic–dynamic and dynamic–boundary.
@@ -79,7 +82,12 @@ pub struct World {
     pub(crate) pressure_system: PressureSystem,
     pub(crate) contact_scratch: crate::contact::ContactScratch,
     pub(crate) viscosity_system: crate::viscosity::weiler2018::ViscositySystem,
+    pub(crate) takahashi_system: crate::viscosity::takahashi2015::TakahashiSystem,
+    pub(crate) peer_system: crate::viscosity::peer2015::PeerSystem,
     pub(crate) scratch: Vec<Vec3>,
+    /// The viscous Laplacian's coefficient C at this kernel and spacing
+    /// (`viscosity::laplacian_coefficient`).
+    pub laplacian: Real,
 }
 
 impl World {
@@ -109,15 +117,33 @@ impl World {
         }
         let h = settings.support_radius;
         let d = 2.0 * settings.particle_radius;
+        let per = settings.periodic;
+        for (a, name) in ["x", "y", "z"].iter().enumerate() {
+            if per.is_periodic(a) && per.length(a) < 2.0 * h {
+                return Err(SimError::InvalidSetup(format!(
+                    "the periodic {name} axis is {} m long, less than twice the support radius ({} m)",
+                    per.length(a),
+                    2.0 * h
+                )));
+            }
+        }
+        let mut particles = particles;
+        particles.x.iter_mut().for_each(|x| *x = per.wrap(*x));
         let (surface, lattice) = (boundary_samples, lattice_walls);
-        let boundary = match settings.kernel {
+        let (boundary, laplacian) = match settings.kernel {
             KernelKind::CubicSpline => {
                 let k = CubicSpline::new(h);
-                BoundarySet::with_lattice(surface, lattice, lattice_volume(&k, d), &k)
+                (
+                    BoundarySet::with_lattice(surface, lattice, lattice_volume(&k, d), &k, per),
+                    laplacian_coefficient(&k, d),
+                )
             }
             KernelKind::WendlandC2 => {
                 let k = WendlandC2::new(h);
-                BoundarySet::with_lattice(surface, lattice, lattice_volume(&k, d), &k)
+                (
+                    BoundarySet::with_lattice(surface, lattice, lattice_volume(&k, d), &k, per),
+                    laplacian_coefficient(&k, d),
+                )
             }
         };
         Ok(Self {
@@ -138,7 +164,10 @@ impl World {
             pressure_system: PressureSystem::default(),
             contact_scratch: Default::default(),
             viscosity_system: Default::default(),
+            takahashi_system: Default::default(),
+            peer_system: Default::default(),
             scratch: Vec::new(),
+            laplacian,
         })
     }
 
@@ -146,6 +175,11 @@ impl World {
     /// particle of an elastic material must be in exactly one body. Called once, before the first
     /// step and after any particle is left out (ids must be final).
     pub fn add_elastic_bodies(&mut self, bodies: &[ElasticBody]) -> Result<(), SimError> {
+        if !bodies.is_empty() && self.settings.periodic.any() {
+            return Err(SimError::InvalidSetup(
+                "elastic bodies in a periodic domain are not supported yet".into(),
+            ));
+        }
         let methods: Vec<_> = self.materials.iter().map(|m| m.elasticity).collect();
         for (m, method) in self.materials.iter().zip(&methods) {
             if let Some(method) = method {

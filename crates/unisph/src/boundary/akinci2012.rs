@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use crate::kernel::Kernel;
 use crate::neighbors::CellGrid;
+use crate::periodic::Periodic;
 use crate::{Real, Vec3};
 
 /// One set of static boundary samples.
@@ -30,12 +31,49 @@ pub struct BoundarySet {
     pub lattice: Vec<bool>,
     /// ρ̃ of each sample from the boundary alone, V_b W(0) + Σ_k V_k W_bk.
     pub self_density: Vec<Real>,
+    /// Where each sample's wall surface is and how it moves (empty: samples on the surface, at
+    /// rest). Read by the viscous wall terms only.
+    surfaces: Vec<WallSurface>,
 }
+
+/// The wall surface a boundary sample stands for, for the no-slip condition of the viscous terms.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WallSurface {
+    /// Unit normal of the surface, out of the wall towards the fluid (zero if the sample lies on
+    /// the surface).
+    pub normal: Vec3,
+    /// Distance δ_b of the sample behind the surface (m): (k + ½) d for the k-th lattice layer.
+    pub depth: Real,
+    /// Velocity of the surface (m/s). The samples stay where they are, so it should lie along the
+    /// surface (a plate sliding in its own plane).
+    pub velocity: Vec3,
+}
+
+impl WallSurface {
+    /// A sample at `offset` from the nearest point of its wall's surface (the vector from the
+    /// sample to that point), the surface moving at `velocity`.
+    pub fn behind(offset: Vec3, velocity: Vec3) -> Self {
+        let depth = offset.length();
+        Self {
+            normal: if depth > 0.0 {
+                offset / depth
+            } else {
+                Vec3::ZERO
+            },
+            depth,
+            velocity,
+        }
+    }
+}
+
+/// Largest Morris factor β = 1 + δ_b/d_i: the mirror image of a fluid particle as far from the
+/// surface as the sample is behind it (β = 2) is the closest pair the correction trusts.
+const MAX_NO_SLIP_FACTOR: Real = 2.0;
 
 impl BoundarySet {
     /// Surface samples at `x`; volumes from the samples' own number density under kernel `k`.
     pub fn new<K: Kernel>(x: Vec<Vec3>, k: &K) -> Self {
-        Self::with_lattice(x, Vec::new(), 0.0, k)
+        Self::with_lattice(x, Vec::new(), 0.0, k, Periodic::none())
     }
 
     /// Surface samples `surface` (Akinci volumes, counting every sample) and lattice samples
@@ -45,12 +83,14 @@ impl BoundarySet {
         lattice: Vec<Vec3>,
         lattice_volume: Real,
         k: &K,
+        per: Periodic,
     ) -> Self {
         let n_surface = surface.len();
         let mut x = surface;
         x.extend(lattice);
+        x.iter_mut().for_each(|x| *x = per.wrap(*x));
         let h = k.support();
-        let grid = CellGrid::build(&x, h);
+        let grid = CellGrid::build_periodic(&x, h, per);
         let nbrs = grid.neighbors(&x, h, true);
         let is_lattice: Vec<bool> = (0..x.len()).map(|b| b >= n_surface).collect();
         let volume: Vec<Real> = (0..x.len())
@@ -63,7 +103,7 @@ impl BoundarySet {
                     + nbrs
                         .of(b)
                         .iter()
-                        .map(|&j| k.value(x[b] - x[j as usize]))
+                        .map(|&j| k.value(per.delta(x[b], x[j as usize])))
                         .sum::<Real>();
                 1.0 / sum
             })
@@ -75,7 +115,7 @@ impl BoundarySet {
                     + nbrs
                         .of(b)
                         .iter()
-                        .map(|&j| volume[j as usize] * k.value(x[b] - x[j as usize]))
+                        .map(|&j| volume[j as usize] * k.value(per.delta(x[b], x[j as usize])))
                         .sum::<Real>()
             })
             .collect();
@@ -85,6 +125,45 @@ impl BoundarySet {
             grid,
             lattice: is_lattice,
             self_density,
+            surfaces: Vec::new(),
+        }
+    }
+
+    /// Set each sample's wall surface (one per sample, surface samples first). Walls whose samples
+    /// all lie on their surface, at rest, keep the fast path.
+    pub fn set_surfaces(&mut self, surfaces: Vec<WallSurface>) {
+        assert_eq!(surfaces.len(), self.len(), "one wall surface per sample");
+        self.surfaces = if surfaces.iter().all(|s| *s == WallSurface::default()) {
+            Vec::new()
+        } else {
+            surfaces
+        };
+    }
+
+    /// Surface velocity of sample `b` (m/s).
+    #[inline(always)]
+    pub fn velocity(&self, b: usize) -> Vec3 {
+        self.surfaces.get(b).map_or(Vec3::ZERO, |s| s.velocity)
+    }
+
+    /// Morris et al. 1997's no-slip factor β of the pair of fluid particle i and sample `b`, at
+    /// x_ib = x_i − x_b: the viscous terms take the pair's relative velocity as β (v_i − v_b),
+    /// i.e. the sample moves as the mirror image of i through the surface, so that the velocity is
+    /// v_b at the surface rather than at the first sample layer, d/2 behind it.
+    /// β = 1 + δ_b/d_i with d_i = x_ib·n_b − δ_b the particle's distance from the surface, at most
+    /// `MAX_NO_SLIP_FACTOR`; 1 for samples on the surface.
+    #[inline(always)]
+    pub fn no_slip_factor(&self, b: usize, xib: Vec3) -> Real {
+        match self.surfaces.get(b) {
+            Some(s) if s.depth > 0.0 => {
+                let di = xib.dot(s.normal) - s.depth;
+                if di * (MAX_NO_SLIP_FACTOR - 1.0) <= s.depth {
+                    MAX_NO_SLIP_FACTOR
+                } else {
+                    1.0 + s.depth / di
+                }
+            }
+            _ => 1.0,
         }
     }
 
@@ -148,5 +227,38 @@ mod tests {
         assert!(b.volume[centre] > d * d * d);
         // Edge samples have fewer neighbours, hence larger volumes.
         assert!(b.volume[0] > b.volume[centre]);
+    }
+
+    #[test]
+    fn the_no_slip_factor_mirrors_a_particle_through_the_surface() {
+        // One sample d/2 below a floor at y = 0 (normal +y), fluid particles above.
+        let d = 0.02;
+        let k = CubicSpline::new(2.0 * d);
+        let mut b = BoundarySet::new(vec![Vec3::new(0.0, -0.5 * d, 0.0)], &k);
+        assert_eq!(
+            b.no_slip_factor(0, Vec3::new(0.0, d, 0.0)),
+            1.0,
+            "no surface set"
+        );
+        b.set_surfaces(vec![WallSurface::behind(
+            Vec3::new(0.0, 0.5 * d, 0.0),
+            Vec3::X,
+        )]);
+        assert_eq!(b.velocity(0), Vec3::X);
+        // A particle d/2 above the surface: its mirror image is the sample, β = 1 + 1 = 2.
+        let beta = b.no_slip_factor(0, Vec3::new(0.3 * d, d, 0.0));
+        assert!((beta - 2.0).abs() < 1e-5, "{beta}");
+        // 1.5 d above: β = 1 + 0.5/1.5.
+        let beta = b.no_slip_factor(0, Vec3::new(0.0, 2.0 * d, 0.0));
+        assert!((beta - 4.0 / 3.0).abs() < 1e-5, "{beta}");
+        // Closer than d/2 (or inside the wall): capped.
+        assert_eq!(
+            b.no_slip_factor(0, Vec3::new(0.0, 0.6 * d, 0.0)),
+            MAX_NO_SLIP_FACTOR
+        );
+        assert_eq!(
+            b.no_slip_factor(0, Vec3::new(0.0, -d, 0.0)),
+            MAX_NO_SLIP_FACTOR
+        );
     }
 }

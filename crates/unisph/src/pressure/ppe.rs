@@ -42,6 +42,7 @@ use crate::kernel::Kernel;
 use crate::neighbors::NeighborList;
 use crate::parallel::{SharedMut, CHUNK};
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::{Real, Vec3};
 
 /// Per-step state of the pressure system, kept between steps only for its allocations.
@@ -72,6 +73,8 @@ pub struct PressureSystem {
     wall: WallRows,
     /// Whether the wall rows take part in the current solve.
     wall_active: bool,
+    /// Periodic axes of the positions in `x`.
+    periodic: Periodic,
 }
 
 /// Density constraints of lattice wall samples: the rows of the samples with fluid neighbours,
@@ -106,13 +109,13 @@ impl WallRows {
 
     /// D_b(v) = Σ_f V_f v_f·∇W_fb, the rate of change of ρ̃_b (walls at rest).
     #[inline(always)]
-    fn divergence_of(&self, xf: &[Vec3], v: &[Vec3], r: usize) -> Real {
+    fn divergence_of(&self, per: &Periodic, xf: &[Vec3], v: &[Vec3], r: usize) -> Real {
         let (s, e) = (self.offsets[r] as usize, self.offsets[r + 1] as usize);
         let xb = self.x[r];
         let mut d = 0.0;
         for (&sc, &f) in self.grad[s..e].iter().zip(&self.fluid[s..e]) {
             let f = f as usize;
-            d += v[f].dot(xf[f] - xb) * sc;
+            d += v[f].dot(per.delta(xf[f], xb)) * sc;
         }
         d
     }
@@ -155,7 +158,9 @@ impl PressureSystem {
         ff: &NeighborList,
         fb: &NeighborList,
         b: &BoundarySet,
+        per: &Periodic,
     ) {
+        self.periodic = *per;
         let n = p.len();
         let (x, vol, mass) = (&p.x, &p.rest_volume, &p.mass);
         self.pair_grad.resize(ff.indices.len(), 0.0);
@@ -165,7 +170,7 @@ impl PressureSystem {
             let start = ff.offsets[i] as usize;
             for (k_off, &j) in ff.of(i).iter().enumerate() {
                 let j = j as usize;
-                let r = (x[i] - x[j]).length();
+                let r = per.delta(x[i], x[j]).length();
                 let scale = if r < 1e-9 || r >= h {
                     0.0
                 } else {
@@ -191,7 +196,7 @@ impl PressureSystem {
                 // 900 particles of its top layer counted as deficient.
                 let (mut count, inner) = (0u32, (EDGE * h) * (EDGE * h));
                 for (&sc, &j) in row.iter().zip(ff.of(i)) {
-                    let r = x[i] - x[j as usize];
+                    let r = per.delta(x[i], x[j as usize]);
                     let gv = r * sc;
                     g += gv;
                     self_term += gv.length_squared() / mass[j as usize];
@@ -199,7 +204,7 @@ impl PressureSystem {
                 }
                 for &bj in fb.of(i) {
                     let bj = bj as usize;
-                    let r = x[i] - b.x[bj];
+                    let r = per.delta(x[i], b.x[bj]);
                     g += k.grad(r) * b.volume[bj];
                     count += (r.length_squared() < inner) as u32;
                 }
@@ -230,6 +235,7 @@ impl PressureSystem {
 
     /// The wall rows and the fluid–wall pair terms, when `b` has lattice samples.
     fn build_walls<K: Kernel>(&mut self, k: &K, p: &Particles, fb: &NeighborList, b: &BoundarySet) {
+        let per = self.periodic;
         let w = &mut self.wall;
         for v in [&mut w.sample, &mut w.offsets, &mut w.fluid] {
             v.clear();
@@ -247,7 +253,7 @@ impl PressureSystem {
         }
         let (x, h) = (&p.x, k.support());
         let grad_of = |i: usize, bj: usize| {
-            let r = (x[i] - b.x[bj]).length();
+            let r = per.delta(x[i], b.x[bj]).length();
             if r < 1e-9 || r >= h {
                 0.0
             } else {
@@ -270,7 +276,7 @@ impl PressureSystem {
                     let d = grad_of(i, bj);
                     // SAFETY: particle i writes only its own row of the CSR list.
                     unsafe {
-                        shared.write(s0 + slot, (x[i] - b.x[bj]) * (b.volume[bj] * d));
+                        shared.write(s0 + slot, per.delta(x[i], b.x[bj]) * (b.volume[bj] * d));
                         shared_dw.write(s0 + slot, d);
                     }
                 }
@@ -323,8 +329,9 @@ impl PressureSystem {
                 let mut rho0 = 0.0;
                 for (&sc, &f) in wr.grad[s..e].iter().zip(&wr.fluid[s..e]) {
                     let f = f as usize;
-                    rho += p.rest_volume[f] * k.value(x[f] - b.x[bj]);
-                    let gv = (x[f] - b.x[bj]) * sc;
+                    let xfb = per.delta(x[f], b.x[bj]);
+                    rho += p.rest_volume[f] * k.value(xfb);
+                    let gv = xfb * sc;
                     diag +=
                         gv.length_squared() * b.volume[bj] / (p.rest_volume[f] * p.rest_density[f]);
                     rho0 = p.rest_density[f];
@@ -360,7 +367,9 @@ impl PressureSystem {
             .par_iter_mut()
             .with_min_len(CHUNK)
             .enumerate()
-            .for_each(|(r, s)| *s = 1.0 - wr.density[r] - dt * wr.divergence_of(x, v, r));
+            .for_each(|(r, s)| {
+                *s = 1.0 - wr.density[r] - dt * wr.divergence_of(&self.periodic, x, v, r)
+            });
         w.source = source;
         let scale = warm * dt * dt;
         for r in 0..w.len() {
@@ -392,10 +401,11 @@ impl PressureSystem {
         let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
         let x = &self.x;
         let xi = x[i];
+        let per = &self.periodic;
         let mut d = v[i].dot(self.grad_sum[i]);
         for (&sc, &j) in self.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
             let j = j as usize;
-            d -= v[j].dot(xi - x[j]) * sc;
+            d -= v[j].dot(per.delta(xi, x[j])) * sc;
         }
         d
     }
@@ -442,11 +452,12 @@ impl PressureSystem {
     pub fn gradient(&mut self, ff: &NeighborList, fb: &NeighborList, q: &[Real]) {
         let walls = self.wall_active;
         let (wall_pair, qb) = (&self.wall_pair, &self.wall.q_sample);
-        let (pair, gs, inv_rho0, x) = (
+        let (pair, gs, inv_rho0, x, per) = (
             &self.pair_grad,
             &self.grad_sum,
             &self.inv_rest_density,
             &self.x,
+            &self.periodic,
         );
         self.accel
             .par_iter_mut()
@@ -458,7 +469,7 @@ impl PressureSystem {
                 let mut acc = gs[i] * q[i];
                 for (&sc, &j) in pair[s..e].iter().zip(&ff.indices[s..e]) {
                     let j = j as usize;
-                    acc += (xi - x[j]) * (sc * q[j]);
+                    acc += per.delta(xi, x[j]) * (sc * q[j]);
                 }
                 if walls {
                     let (s, e) = (fb.offsets[i] as usize, fb.offsets[i + 1] as usize);
@@ -556,7 +567,7 @@ impl PressureSystem {
     fn wall_update(&mut self, omega: Real) -> Real {
         let w = &mut self.wall;
         let mut next = std::mem::take(&mut w.next);
-        let (wr, x, accel) = (&*w, &self.x, &self.accel);
+        let (wr, x, accel, per) = (&*w, &self.x, &self.accel, &self.periodic);
         let partial: Vec<(f64, usize)> = next
             .par_chunks_mut(CHUNK)
             .enumerate()
@@ -568,7 +579,7 @@ impl PressureSystem {
                         *o = 0.0;
                         continue;
                     }
-                    let res = wr.source[r] - wr.divergence_of(x, accel, r);
+                    let res = wr.source[r] - wr.divergence_of(per, x, accel, r);
                     e += (-res).max(0.0) as f64;
                     rows += 1;
                     *o = (wr.q[r] - omega * res.min(0.0) * inv).max(0.0);
@@ -751,7 +762,7 @@ mod tests {
             let k = CubicSpline::new(2.0 * d);
             let (ff, fb) = lists(&p, k.support());
             let mut sys = PressureSystem::default();
-            sys.build(&k, &p, &ff, &fb, &BoundarySet::default());
+            sys.build(&k, &p, &ff, &fb, &BoundarySet::default(), &Periodic::none());
             let at = |i: usize, j: usize, l: usize| sys.neighbor_count[(i * 7 + j) * 7 + l];
             assert_eq!(at(3, 3, 3), 26, "interior, d = {d}");
             assert_eq!(at(3, 6, 3), 17, "top face, d = {d}");
@@ -765,7 +776,7 @@ mod tests {
         let (mut p, k, _) = block();
         let (ff, fb) = lists(&p, k.support());
         let mut sys = PressureSystem::default();
-        sys.build(&k, &p, &ff, &fb, &BoundarySet::default());
+        sys.build(&k, &p, &ff, &fb, &BoundarySet::default(), &Periodic::none());
         let q: Vec<Real> = (0..p.len()).map(|i| ((i * 7919) % 13) as Real).collect();
         sys.gradient(&ff, &fb, &q);
         let disp = sys.accel.clone();
@@ -794,7 +805,7 @@ mod tests {
         let (p, k, _) = block();
         let (ff, fb) = lists(&p, k.support());
         let mut sys = PressureSystem::default();
-        sys.build(&k, &p, &ff, &fb, &BoundarySet::default());
+        sys.build(&k, &p, &ff, &fb, &BoundarySet::default(), &Periodic::none());
         let q: Vec<Real> = (0..p.len()).map(|i| 1.0 + (i % 5) as Real).collect();
         sys.gradient(&ff, &fb, &q);
         let total: Vec3 = (0..p.len()).map(|i| sys.accel[i] * p.mass[i]).sum();
@@ -822,13 +833,13 @@ mod tests {
                 }
             }
         }
-        let b = BoundarySet::with_lattice(Vec::new(), wall, d * d * d, &k);
+        let b = BoundarySet::with_lattice(Vec::new(), wall, d * d * d, &k, Periodic::none());
         let h = k.support();
         let grid = CellGrid::build(&p.x, h);
         let ff = grid.neighbors(&p.x, h, true);
         let fb = b.grid.neighbors(&p.x, h, false);
         let mut sys = PressureSystem::default();
-        sys.build(&k, &p, &ff, &fb, &b);
+        sys.build(&k, &p, &ff, &fb, &b, &Periodic::none());
         assert!(sys.wall.len() > 50, "{} wall rows", sys.wall.len());
         sys.begin_walls(&p.v, 1.0, 0.0);
         for (r, q) in sys.wall.q.iter_mut().enumerate() {
@@ -838,7 +849,7 @@ mod tests {
         sys.gradient(&ff, &fb, &vec![0.0; p.len()]);
         let disp = sys.accel.clone();
         let rate: Vec<Real> = (0..sys.wall.len())
-            .map(|r| sys.wall.divergence_of(&sys.x, &disp, r))
+            .map(|r| sys.wall.divergence_of(&Periodic::none(), &sys.x, &disp, r))
             .collect();
         let density = |p: &Particles, r: usize| -> f64 {
             let xb = sys.wall.x[r];

@@ -8,6 +8,7 @@ use crate::kernel::Kernel;
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::timestep::Limit;
 use crate::Real;
 
@@ -39,6 +40,7 @@ impl Wcsph {
     /// ρ_i g·(x_b − x_i) (the static-wall case of Adami, Hu & Adams 2012). Pure mirroring gives the
     /// wall layer no pressure gradient from below, and a resting column then sits 5–9 % above
     /// ρ g (H − y); with the hydrostatic term the deviation drops to 2–4 % (tests/wcsph.rs).
+    #[allow(clippy::too_many_arguments)]
     pub fn accelerate<K: Kernel>(
         &self,
         k: &K,
@@ -47,6 +49,7 @@ impl Wcsph {
         fb: &NeighborList,
         b: &BoundarySet,
         gravity: crate::Vec3,
+        per: &Periodic,
     ) {
         let (x, m, rho, pr, rho0) = (&p.x, &p.mass, &p.density, &p.pressure, &p.rest_density);
         // p/ρ² once per particle rather than once per pair.
@@ -64,13 +67,14 @@ impl Wcsph {
                 let mut acc = crate::Vec3::ZERO;
                 for &j in ff.of(i) {
                     let j = j as usize;
-                    acc -= k.grad(x[i] - x[j]) * (m[j] * (pi + ratio[j]));
+                    acc -= k.grad(per.delta(x[i], x[j])) * (m[j] * (pi + ratio[j]));
                 }
                 for &bj in fb.of(i) {
                     let bj = bj as usize;
-                    let p_b = (pr[i] + rho[i] * gravity.dot(b.x[bj] - x[i])).max(0.0);
+                    let xib = per.delta(x[i], b.x[bj]);
+                    let p_b = (pr[i] - rho[i] * gravity.dot(xib)).max(0.0);
                     let pb = rho0[i] * (pi + p_b / (rho0[i] * rho0[i]));
-                    acc -= k.grad(x[i] - b.x[bj]) * (b.volume[bj] * pb);
+                    acc -= k.grad(xib) * (b.volume[bj] * pb);
                 }
                 *a += acc;
             });

@@ -1,10 +1,68 @@
 //! Viscosity and velocity filters.
 
+pub mod peer2015;
 pub mod standard;
+pub mod takahashi2015;
 pub mod weiler2018;
 pub mod xsph;
 
+pub use peer2015::Peer2015;
+pub use takahashi2015::Takahashi2015;
 pub use weiler2018::Weiler2018;
+
+use crate::kernel::Kernel;
+use crate::Real;
+
+/// The constant C of the Morris-type Laplacian a_i = C ν Σ_j V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²)
+/// ∇W_ij used by `standard` and `weiler2018`, for kernel `k` at particle spacing `d`.
+///
+/// In the continuum C = 2(d+2) = 10 in 3D (Monaghan; Weiler et al. 2018). At the usual support
+/// h = 2d the sum sees only the nearest layers of particles, and with C = 10 it gives 0.78 of
+/// ν∇²u for a shear flow u_x(y) (0.90 at h = 2.5d, 0.95 at 3d and above, where the 0.01h² term
+/// costs the rest): a Poiseuille channel at 10 Pa·s flowed like one at 7.8 Pa·s
+/// (tests/channel.rs). C is therefore the value that makes the sum exact for u_x = y² over
+/// particles in layers of spacing d across the flow, spread evenly along it (a sheared fluid:
+/// neighbouring layers slide past each other, so their offsets average out):
+///
+///   C = 2 / Σ_{m≠0} d ∫∫ (md)² x² (−w′(r))/(r (r² + 0.01h²)) dx dz, r² = x² + (md)² + z².
+///
+/// It is 12.87 for the cubic spline at h = 2d and tends to 10.4 as h/d grows. On the unsheared
+/// lattice (all layers aligned) the sum is 10 % stiffer than this, which a channel flow sees only
+/// before its layers have slid a spacing. The viscosity a scene states in Pa·s is then the one
+/// its shear flows see.
+pub fn laplacian_coefficient<K: Kernel>(k: &K, d: Real) -> Real {
+    let h = k.support() as f64;
+    let d = d as f64;
+    let eps = 0.01 * h * h;
+    let layers = (h / d).ceil() as i32;
+    // Midpoint rule over the disc of each layer, 32 points per spacing.
+    let per = 32;
+    let cells = (h / d * per as f64).ceil() as i32;
+    let step = d / per as f64;
+    let mut sum = 0.0f64;
+    for m in (-layers..=layers).filter(|&m| m != 0) {
+        let y = m as f64 * d;
+        for a in -cells..cells {
+            let x = (a as f64 + 0.5) * step;
+            for b in -cells..cells {
+                let z = (b as f64 + 0.5) * step;
+                let r2 = x * x + y * y + z * z;
+                if r2 >= h * h {
+                    continue;
+                }
+                let r = r2.sqrt();
+                let f = -(k.dw(r as Real) as f64) / (r * (r2 + eps));
+                sum += y * y * x * x * f;
+            }
+        }
+    }
+    let lambda = sum * step * step * d;
+    if lambda > 0.0 {
+        (2.0 / lambda) as Real
+    } else {
+        10.0
+    }
+}
 
 /// A material's viscosity model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -22,21 +80,205 @@ pub enum ViscosityMethod {
     /// Weiler et al. 2018: the standard Laplacian, implicit, with dynamic viscosity (Pa·s); no
     /// time-step limit (METHODS.md §7.6).
     Weiler2018(Weiler2018),
+    /// Takahashi et al. 2015: the stress of the velocity gradient, implicit, with dynamic
+    /// viscosity (Pa·s); no time-step limit (METHODS.md §7.5).
+    Takahashi2015(Takahashi2015),
+    /// Peer et al. 2015: velocity-gradient reduction by a fraction ξ of the shear per step
+    /// (dimensionless); implicit, no time-step limit (METHODS.md §7.4).
+    Peer2015(Peer2015),
 }
 
 impl ViscosityMethod {
     /// Solved implicitly, before the pressure solve.
     pub fn is_implicit(&self) -> bool {
-        matches!(self, ViscosityMethod::Weiler2018(_))
+        matches!(
+            self,
+            ViscosityMethod::Weiler2018(_)
+                | ViscosityMethod::Takahashi2015(_)
+                | ViscosityMethod::Peer2015(_)
+        )
     }
 
     /// Largest kinematic viscosity this model applies explicitly (m²/s), for the explicit Δt
     /// limit; 0 for the implicit models.
     pub fn max_nu(&self) -> crate::Real {
         match *self {
-            ViscosityMethod::None | ViscosityMethod::Weiler2018(_) => 0.0,
+            ViscosityMethod::None
+            | ViscosityMethod::Weiler2018(_)
+            | ViscosityMethod::Takahashi2015(_)
+            | ViscosityMethod::Peer2015(_) => 0.0,
             ViscosityMethod::Standard { nu, boundary_nu } => nu.max(boundary_nu),
             ViscosityMethod::Muller2003 { nu } => nu,
         }
+    }
+}
+
+/// A jittered block of fluid for the implicit methods' unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::ViscosityMethod;
+    use crate::boundary::BoundarySet;
+    use crate::kernel::{CubicSpline, Kernel};
+    use crate::neighbors::{CellGrid, NeighborList};
+    use crate::particles::Particles;
+    use crate::periodic::Periodic;
+    use crate::{Mat3, Real, Vec3};
+
+    /// A jittered 6³ lattice of fluid (d = 0.1 m, 1000 kg/m³) with a shearing, spinning velocity
+    /// field, no walls: one implicit step of `method` over `dt`. Returns the particles before,
+    /// and after with v = v + Δt a.
+    pub(crate) fn step(method: ViscosityMethod, dt: Real) -> (Particles, Particles) {
+        let d = 0.1;
+        let k = CubicSpline::new(2.0 * d);
+        let mut p = Particles::default();
+        let mut seed = 7u64;
+        let mut jitter = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 33) % 1000) as Real / 1000.0 - 0.5
+        };
+        for i in 0..6 {
+            for j in 0..6 {
+                for l in 0..6 {
+                    let x = Vec3::new(i as Real, j as Real, l as Real) * d
+                        + Vec3::new(jitter(), jitter(), jitter()) * (0.1 * d);
+                    let v = Vec3::new(x.y * 2.0, -x.x + 0.3 * x.z, x.y * x.y);
+                    p.push(x, v, 1000.0 * d * d * d, 1000.0, 0);
+                }
+            }
+        }
+        let grid = CellGrid::build(&p.x, k.support());
+        let ff = grid.neighbors(&p.x, k.support(), true);
+        for i in 0..p.len() {
+            let s: Real = ff
+                .of(i)
+                .iter()
+                .map(|&j| p.rest_volume[j as usize] * k.value(p.x[i] - p.x[j as usize]))
+                .sum();
+            p.density[i] = 1000.0 * (p.rest_volume[i] * k.w_zero() + s);
+        }
+        let before = p.clone();
+        let fb = NeighborList {
+            offsets: vec![0; p.len() + 1],
+            indices: vec![],
+        };
+        let (b, per, methods) = (BoundarySet::default(), Periodic::none(), [method]);
+        let c = super::laplacian_coefficient(&k, d);
+        let report = match method {
+            ViscosityMethod::Weiler2018(_) => super::weiler2018::solve(
+                &k,
+                &methods,
+                &mut p,
+                &ff,
+                &fb,
+                &b,
+                &per,
+                c,
+                dt,
+                &mut Default::default(),
+            ),
+            ViscosityMethod::Takahashi2015(_) => super::takahashi2015::solve(
+                &k,
+                &methods,
+                &mut p,
+                &ff,
+                &fb,
+                &b,
+                &per,
+                c,
+                dt,
+                &mut Default::default(),
+            ),
+            ViscosityMethod::Peer2015(_) => super::peer2015::solve(
+                &k,
+                &methods,
+                &mut p,
+                &ff,
+                &fb,
+                &b,
+                &per,
+                dt,
+                &mut Default::default(),
+            ),
+            _ => panic!("not an implicit method"),
+        }
+        .expect("an implicit material");
+        assert!(report.converged, "{report:?}");
+        let mut after = p.clone();
+        for i in 0..after.len() {
+            after.v[i] = before.v[i] + p.a[i] * dt;
+        }
+        (before, after)
+    }
+
+    /// Linear momentum, angular momentum about the origin, kinetic energy.
+    pub(crate) fn momenta(p: &Particles) -> (Vec3, Vec3, Real) {
+        let mut lin = Vec3::ZERO;
+        let mut ang = Vec3::ZERO;
+        let mut kin = 0.0;
+        for i in 0..p.len() {
+            lin += p.v[i] * p.mass[i];
+            ang += p.x[i].cross(p.v[i]) * p.mass[i];
+            kin += 0.5 * p.mass[i] * p.v[i].length_squared();
+        }
+        (lin, ang, kin)
+    }
+
+    /// Mean squared deviation of the velocities from their least-squares rigid motion.
+    pub(crate) fn non_rigid(p: &Particles) -> Real {
+        let n = p.len() as Real;
+        let c = p.x.iter().copied().sum::<Vec3>() / n;
+        let vmean = p.v.iter().copied().sum::<Vec3>() / n;
+        let (mut inertia, mut moment) = (Mat3::ZERO, Vec3::ZERO);
+        for i in 0..p.len() {
+            let r = p.x[i] - c;
+            inertia += Mat3::from_diagonal(Vec3::splat(r.length_squared()))
+                - crate::elasticity::outer(r, r);
+            moment += r.cross(p.v[i] - vmean);
+        }
+        let omega = inertia.inverse() * moment;
+        (0..p.len())
+            .map(|i| (p.v[i] - vmean - omega.cross(p.x[i] - c)).length_squared())
+            .sum::<Real>()
+            / n
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::{CubicSpline, Kernel};
+
+    #[test]
+    fn the_lattice_coefficient_tends_to_the_continuum_one() {
+        // Continuum: Λ = ∫ x² y² (−w')/(r (r² + ε)) dV = (4π/15) ∫₀ʰ r⁵ (−w')/(r² + ε) dr and
+        // C = 2/Λ (10 without ε). At h = 8d the layered sum is within 1 % of it.
+        let d = 0.01;
+        let k = CubicSpline::new(8.0 * d);
+        let (h, eps) = (k.support() as f64, 0.01 * (k.support() as f64).powi(2));
+        let n = 20_000;
+        let lambda: f64 = (0..n)
+            .map(|s| {
+                let r = (s as f64 + 0.5) * h / n as f64;
+                r.powi(5) * -(k.dw(r as Real) as f64) / (r * r + eps) * h / n as f64
+            })
+            .sum::<f64>()
+            * 4.0
+            * std::f64::consts::PI
+            / 15.0;
+        let continuum = 2.0 / lambda;
+        let c = laplacian_coefficient(&k, d) as f64;
+        assert!(
+            (c / continuum - 1.0).abs() < 0.01,
+            "C = {c}, continuum {continuum}"
+        );
+        assert!(
+            continuum > 10.0 && continuum < 10.6,
+            "continuum {continuum}"
+        );
+        // At the usual h = 2d the sum sees only the nearest layers and C is a quarter larger.
+        let c2 = laplacian_coefficient(&CubicSpline::new(2.0 * d), d);
+        assert!(c2 > 12.0 && c2 < 13.5, "C(h = 2d) = {c2}");
     }
 }

@@ -8,6 +8,7 @@ use crate::kernel::{Kernel, ViscosityKernel};
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::viscosity::ViscosityMethod;
 use crate::{Real, Vec3};
 
@@ -16,7 +17,10 @@ fn coefficients(methods: &[ViscosityMethod]) -> Vec<(Real, Real, bool)> {
     methods
         .iter()
         .map(|m| match *m {
-            ViscosityMethod::None | ViscosityMethod::Weiler2018(_) => (0.0, 0.0, false),
+            ViscosityMethod::None
+            | ViscosityMethod::Weiler2018(_)
+            | ViscosityMethod::Takahashi2015(_)
+            | ViscosityMethod::Peer2015(_) => (0.0, 0.0, false),
             ViscosityMethod::Standard { nu, boundary_nu } => (nu, boundary_nu, false),
             ViscosityMethod::Muller2003 { nu } => (nu, 0.0, true),
         })
@@ -27,6 +31,7 @@ fn coefficients(methods: &[ViscosityMethod]) -> Vec<(Real, Real, bool)> {
 /// Standard: a_i += 10 Σ_j ν_ij V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij, V_j = m_j/ρ_j, and the
 /// boundary analogue with ν_b and Akinci volumes (walls at rest).
 /// Müller 2003: a_i += Σ_j ν_ij V_j (v_j − v_i) ∇²W_visc(r_ij) (ν = μ/ρ₀).
+#[allow(clippy::too_many_arguments)]
 pub fn accelerate<K: Kernel>(
     k: &K,
     methods: &[ViscosityMethod],
@@ -34,6 +39,8 @@ pub fn accelerate<K: Kernel>(
     ff: &NeighborList,
     fb: &NeighborList,
     b: &BoundarySet,
+    per: &Periodic,
+    c: Real,
 ) {
     let coef = coefficients(methods);
     if coef.iter().all(|c| c.0 == 0.0 && c.1 == 0.0) {
@@ -69,7 +76,7 @@ pub fn accelerate<K: Kernel>(
                 if nu == 0.0 {
                     continue;
                 }
-                let xij = x[i] - x[j];
+                let xij = per.delta(x[i], x[j]);
                 let vij = v[i] - v[j];
                 if muller {
                     acc -= vij * (nu * vol[j] * lap.laplacian(xij.length()));
@@ -79,18 +86,18 @@ pub fn accelerate<K: Kernel>(
                     let r2 = xij.length_squared();
                     let r = r2.sqrt();
                     acc += xij
-                        * (10.0 * nu * vol[j] * vij.dot(xij) * k.dw(r)
-                            / (r.max(1e-9) * (r2 + eps)));
+                        * (c * nu * vol[j] * vij.dot(xij) * k.dw(r) / (r.max(1e-9) * (r2 + eps)));
                 }
             }
             if nub_i > 0.0 {
-                // Static wall: v_b = 0; volume ρ₀V_b/ρ_i per Akinci.
+                // Walls move with their surface velocity v_b; volume ρ₀V_b/ρ_i per Akinci.
                 for &bj in fb.of(i) {
                     let bj = bj as usize;
-                    let xib = x[i] - b.x[bj];
+                    let xib = per.delta(x[i], b.x[bj]);
                     let vol = rho0[i] * b.volume[bj] / rho[i];
+                    let vib = (v[i] - b.velocity(bj)) * b.no_slip_factor(bj, xib);
                     acc += k.grad(xib)
-                        * (10.0 * nub_i * vol * v[i].dot(xib) / (xib.length_squared() + eps));
+                        * (c * nub_i * vol * vib.dot(xib) / (xib.length_squared() + eps));
                 }
             }
             *a += acc;

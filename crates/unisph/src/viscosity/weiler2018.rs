@@ -29,6 +29,7 @@ use crate::linsolve::{pcg, CgSettings, CgWorkspace};
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::pressure::SolveReport;
 use crate::viscosity::ViscosityMethod;
 use crate::{Mat3, Real, Vec3};
@@ -52,16 +53,144 @@ pub struct ViscositySystem {
     members: Vec<u32>,
     /// Index among `members` of each particle (`u32::MAX` for others).
     local: Vec<u32>,
-    /// Pairs of each member: offsets into `pairs` (local neighbour index, u_ij).
-    offsets: Vec<u32>,
-    pairs: Vec<(u32, Vec3)>,
-    /// m_i and B_i per member.
+    /// The operator K of the pair and wall terms.
+    laplacian: Laplacian,
+    /// m_i per member.
     mass: Vec<Real>,
-    walls: Vec<Mat3>,
     rhs: Vec<Vec3>,
     solution: Vec<Vec3>,
     inverse_blocks: Vec<Mat3>,
     cg: CgWorkspace,
+}
+
+/// The dissipation operator K of the Morris-type Laplacian over a set of members: with it the
+/// viscous acceleration is a = M⁻¹ (f − K v), where
+///
+///   (K v)_i = Σ_j (u_ij·(v_i − v_j)) u_ij + B_i v_i,   f_i = Σ_b w_ib (x_ib·v_b) x_ib,
+///
+/// u_ij = x_ij √w_ij, w_ij = −C μ V_i V_j w'(r)/(r (r² + 0.01h²)) ≥ 0 for neighbours of the same
+/// material, B_i = Σ_b w_ib x_ib x_ibᵀ with μ_b, the Akinci/lattice volume ρ₀V_b/ρ_i and
+/// Morris's no-slip factor β_ib, and v_b the walls' surface velocities. K is symmetric positive
+/// semi-definite. Shared by Weiler 2018 and the stabilisation of Takahashi 2015.
+#[derive(Default, Clone, Debug)]
+pub(crate) struct Laplacian {
+    /// Pairs of each member: offsets into `pairs` (local neighbour index, u_ij).
+    offsets: Vec<u32>,
+    pairs: Vec<(u32, Vec3)>,
+    /// B_i and f_i per member.
+    walls: Vec<Mat3>,
+    pub(crate) drag: Vec<Vec3>,
+}
+
+impl Laplacian {
+    /// Build K and f for `members` (particle indices; `local` maps a particle to its member
+    /// index) with per-particle μ and μ_b (Pa·s) and the lattice coefficient `c`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn build<K: Kernel>(
+        &mut self,
+        k: &K,
+        members: &[u32],
+        local: &[u32],
+        p: &Particles,
+        ff: &NeighborList,
+        fb: &NeighborList,
+        b: &BoundarySet,
+        per: &Periodic,
+        c: Real,
+        mu: impl Fn(usize) -> Real + Sync,
+        mu_b: impl Fn(usize) -> Real + Sync,
+    ) {
+        let h = k.support();
+        let eps = 0.01 * h * h;
+        let (x, m, rho, rho0, mat) = (&p.x, &p.mass, &p.density, &p.rest_density, &p.material);
+        let volume = |i: usize| m[i] / rho[i];
+        // w'(r)/(r (r² + 0.01h²)), ≤ 0.
+        let weight = |d: Vec3| {
+            let r2 = d.length_squared();
+            let r = r2.sqrt();
+            k.dw(r) / (r.max(1e-9) * (r2 + eps))
+        };
+        self.offsets.clear();
+        self.offsets.push(0);
+        let mut total = 0u32;
+        for &i in members {
+            let i = i as usize;
+            total += ff
+                .of(i)
+                .iter()
+                .filter(|&&j| mat[j as usize] == mat[i])
+                .count() as u32;
+            self.offsets.push(total);
+        }
+        // u_ij in neighbour-list order.
+        self.pairs.clear();
+        let (mu, mu_b) = (&mu, &mu_b);
+        self.pairs
+            .par_extend(members.par_iter().with_min_len(CHUNK).flat_map_iter(|&i| {
+                let i = i as usize;
+                let (mu_i, vi) = (mu(i), volume(i));
+                ff.of(i)
+                    .iter()
+                    .filter(move |&&j| mat[j as usize] == mat[i])
+                    .map(move |&j| {
+                        let j = j as usize;
+                        let d = per.delta(x[i], x[j]);
+                        let w = -c * mu_i * vi * volume(j) * weight(d);
+                        (local[j], d * w.max(0.0).sqrt())
+                    })
+            }));
+        let walls: Vec<(Mat3, Vec3)> = members
+            .par_iter()
+            .with_min_len(CHUNK)
+            .map(|&i| {
+                let i = i as usize;
+                let mu_b = mu_b(i);
+                let (mut wall, mut drag) = (Mat3::ZERO, Vec3::ZERO);
+                if mu_b > 0.0 {
+                    let vi = volume(i);
+                    for &bj in fb.of(i) {
+                        let bj = bj as usize;
+                        let d = per.delta(x[i], b.x[bj]);
+                        let vb = rho0[i] * b.volume[bj] / rho[i];
+                        let w =
+                            (-c * mu_b * vi * vb * weight(d)).max(0.0) * b.no_slip_factor(bj, d);
+                        wall += crate::elasticity::outer(d, d * w);
+                        drag += d * (w * d.dot(b.velocity(bj)));
+                    }
+                }
+                (wall, drag)
+            })
+            .collect();
+        self.walls.clear();
+        self.walls.extend(walls.iter().map(|w| w.0));
+        self.drag.clear();
+        self.drag.extend(walls.iter().map(|w| w.1));
+    }
+
+    #[inline(always)]
+    fn row(&self, l: usize) -> &[(u32, Vec3)] {
+        &self.pairs[self.offsets[l] as usize..self.offsets[l + 1] as usize]
+    }
+
+    /// (K q)_l.
+    #[inline(always)]
+    pub(crate) fn apply(&self, q: &[Vec3], l: usize) -> Vec3 {
+        let ql = q[l];
+        let mut acc = self.walls[l] * ql;
+        for &(j, u) in self.row(l) {
+            acc += u * u.dot(ql - q[j as usize]);
+        }
+        acc
+    }
+
+    /// K's 3×3 diagonal block of member l.
+    pub(crate) fn block(&self, l: usize) -> Mat3 {
+        let mut block = self.walls[l];
+        for &(_, u) in self.row(l) {
+            block += crate::elasticity::outer(u, u);
+        }
+        block
+    }
 }
 
 /// The implicit-viscosity parameters of each material, if it has them.
@@ -86,6 +215,8 @@ pub fn solve<K: Kernel>(
     ff: &NeighborList,
     fb: &NeighborList,
     b: &BoundarySet,
+    per: &Periodic,
+    c: Real,
     dt: Real,
     sys: &mut ViscositySystem,
 ) -> Option<SolveReport> {
@@ -118,72 +249,12 @@ pub fn solve<K: Kernel>(
         .max()
         .unwrap_or(0);
 
-    let h = k.support();
-    let eps = 0.01 * h * h;
-    let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
-    let (members, local) = (&sys.members, &sys.local);
-    let volume = |i: usize| m[i] / rho[i];
-    // w'(r)/(r (r² + 0.01h²)), ≤ 0.
-    let weight = |d: Vec3| {
-        let r2 = d.length_squared();
-        let r = r2.sqrt();
-        k.dw(r) / (r.max(1e-9) * (r2 + eps))
-    };
-    // Pairs: u_ij = x_ij √w_ij for neighbours of the same material, in neighbour-list order.
-    let counts: Vec<u32> = members
-        .par_iter()
-        .with_min_len(CHUNK)
-        .map(|&i| {
-            let i = i as usize;
-            ff.of(i)
-                .iter()
-                .filter(|&&j| mat[j as usize] == mat[i])
-                .count() as u32
-        })
-        .collect();
-    sys.offsets.clear();
-    sys.offsets.push(0);
-    let mut total = 0u32;
-    for c in &counts {
-        total += c;
-        sys.offsets.push(total);
-    }
-    sys.pairs.clear();
-    sys.pairs
-        .par_extend(members.par_iter().with_min_len(CHUNK).flat_map_iter(|&i| {
-            let i = i as usize;
-            // Every member's material has parameters (that is what made it a member).
-            let mu = by_material[mat[i] as usize].map_or(0.0, |w| w.mu);
-            let vi = volume(i);
-            ff.of(i)
-                .iter()
-                .filter(move |&&j| mat[j as usize] == mat[i])
-                .map(move |&j| {
-                    let j = j as usize;
-                    let d = x[i] - x[j];
-                    let w = -10.0 * mu * vi * volume(j) * weight(d);
-                    (local[j], d * w.max(0.0).sqrt())
-                })
-        }));
-    // Walls (at rest): B_i = Σ_b w_ib x_ib x_ibᵀ.
-    sys.walls.clear();
-    sys.walls
-        .par_extend(members.par_iter().with_min_len(CHUNK).map(|&i| {
-            let i = i as usize;
-            let mu_b = by_material[mat[i] as usize].map_or(0.0, |w| w.boundary_mu);
-            let mut wall = Mat3::ZERO;
-            if mu_b > 0.0 {
-                let vi = volume(i);
-                for &bj in fb.of(i) {
-                    let bj = bj as usize;
-                    let d = x[i] - b.x[bj];
-                    let vb = rho0[i] * b.volume[bj] / rho[i];
-                    let w = (-10.0 * mu_b * vi * vb * weight(d)).max(0.0);
-                    wall += crate::elasticity::outer(d, d * w);
-                }
-            }
-            wall
-        }));
+    let (v, a, m) = (&p.v, &p.a, &p.mass);
+    let mu = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.mu);
+    let mu_b = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.boundary_mu);
+    sys.laplacian
+        .build(k, &sys.members, &sys.local, p, ff, fb, b, per, c, mu, mu_b);
+    let (members, lap) = (&sys.members, &sys.laplacian);
     sys.mass.clear();
     sys.mass.extend(members.iter().map(|&i| m[i as usize]));
     let predicted = |i: usize| v[i] + a[i] * dt;
@@ -192,7 +263,8 @@ pub fn solve<K: Kernel>(
         members
             .par_iter()
             .with_min_len(CHUNK)
-            .map(|&i| predicted(i as usize) * m[i as usize]),
+            .zip(lap.drag.par_iter())
+            .map(|(&i, &drag)| predicted(i as usize) * m[i as usize] + drag * dt),
     );
     sys.solution.clear();
     sys.solution
@@ -200,34 +272,19 @@ pub fn solve<K: Kernel>(
             let i = i as usize;
             predicted(i) + p.viscosity_warm_start[i]
         }));
-    let (offsets, pairs, walls, mass) = (&sys.offsets, &sys.pairs, &sys.walls, &sys.mass);
-    let row = |l: usize| offsets[l] as usize..offsets[l + 1] as usize;
+    let mass = &sys.mass;
     sys.inverse_blocks.clear();
-    sys.inverse_blocks
-        .par_extend(
-            (0..members.len())
-                .into_par_iter()
-                .with_min_len(CHUNK)
-                .map(|l| {
-                    let mut block = walls[l];
-                    for &(_, u) in &pairs[row(l)] {
-                        block += crate::elasticity::outer(u, u);
-                    }
-                    (Mat3::from_diagonal(Vec3::splat(mass[l])) + block * dt).inverse()
-                }),
-        );
+    sys.inverse_blocks.par_extend(
+        (0..members.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|l| (Mat3::from_diagonal(Vec3::splat(mass[l])) + lap.block(l) * dt).inverse()),
+    );
     let apply = |q: &[Vec3], y: &mut [Vec3]| {
         y.par_iter_mut()
             .with_min_len(CHUNK)
             .enumerate()
-            .for_each(|(l, y)| {
-                let ql = q[l];
-                let mut acc = walls[l] * ql;
-                for &(j, u) in &pairs[row(l)] {
-                    acc += u * u.dot(ql - q[j as usize]);
-                }
-                *y = ql * mass[l] + acc * dt;
-            });
+            .for_each(|(l, y)| *y = q[l] * mass[l] + lap.apply(q, l) * dt);
     };
     let report = pcg(
         apply,
@@ -252,91 +309,24 @@ pub fn solve<K: Kernel>(
 
 #[cfg(test)]
 mod tests {
-    use super::*;
-    use crate::kernel::CubicSpline;
-    use crate::neighbors::CellGrid;
+    use crate::viscosity::testing::{momenta, non_rigid, step};
+    use crate::viscosity::{ViscosityMethod, Weiler2018};
+    use crate::Real;
 
-    /// A jittered 6³ lattice of fluid (d = 0.1 m, 1000 kg/m³) with a shearing, spinning velocity
-    /// field, no walls: one implicit step of μ.
-    fn step(mu: Real, dt: Real) -> (Particles, Particles) {
-        let d = 0.1;
-        let k = CubicSpline::new(2.0 * d);
-        let mut p = Particles::default();
-        let mut seed = 7u64;
-        let mut jitter = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 33) % 1000) as Real / 1000.0 - 0.5
-        };
-        for i in 0..6 {
-            for j in 0..6 {
-                for l in 0..6 {
-                    let x = Vec3::new(i as Real, j as Real, l as Real) * d
-                        + Vec3::new(jitter(), jitter(), jitter()) * (0.1 * d);
-                    let v = Vec3::new(x.y * 2.0, -x.x + 0.3 * x.z, x.y * x.y);
-                    p.push(x, v, 1000.0 * d * d * d, 1000.0, 0);
-                }
-            }
-        }
-        let grid = CellGrid::build(&p.x, k.support());
-        let ff = grid.neighbors(&p.x, k.support(), true);
-        for i in 0..p.len() {
-            let s: Real = ff
-                .of(i)
-                .iter()
-                .map(|&j| p.rest_volume[j as usize] * k.value(p.x[i] - p.x[j as usize]))
-                .sum();
-            p.density[i] = 1000.0 * (p.rest_volume[i] * k.w_zero() + s);
-        }
-        let before = p.clone();
-        let fb = NeighborList {
-            offsets: vec![0; p.len() + 1],
-            indices: vec![],
-        };
-        let methods = [ViscosityMethod::Weiler2018(Weiler2018 {
+    fn weiler(mu: Real) -> ViscosityMethod {
+        ViscosityMethod::Weiler2018(Weiler2018 {
             mu,
             boundary_mu: 0.0,
             tolerance: 1e-6,
             max_iterations: 500,
-        })];
-        let mut sys = ViscositySystem::default();
-        let report = solve(
-            &k,
-            &methods,
-            &mut p,
-            &ff,
-            &fb,
-            &BoundarySet::default(),
-            dt,
-            &mut sys,
-        )
-        .expect("a Weiler material");
-        assert!(report.converged, "{report:?}");
-        let mut after = p.clone();
-        for i in 0..after.len() {
-            after.v[i] = before.v[i] + p.a[i] * dt;
-        }
-        (before, after)
-    }
-
-    fn momenta(p: &Particles) -> (Vec3, Vec3, Real) {
-        let mut lin = Vec3::ZERO;
-        let mut ang = Vec3::ZERO;
-        let mut kin = 0.0;
-        for i in 0..p.len() {
-            lin += p.v[i] * p.mass[i];
-            ang += p.x[i].cross(p.v[i]) * p.mass[i];
-            kin += 0.5 * p.mass[i] * p.v[i].length_squared();
-        }
-        (lin, ang, kin)
+        })
     }
 
     #[test]
     fn an_implicit_step_conserves_momentum_and_angular_momentum_and_dissipates() {
         // μ = 10⁵ Pa·s over 10 ms: ν Δt / d² = 1000, far past the explicit limit of 0.125 (the
         // non-rigid part drops 19× at 10⁴ Pa·s, > 20× here).
-        let (before, after) = step(1e5, 0.01);
+        let (before, after) = step(weiler(1e5), 0.01);
         let (l0, a0, k0) = momenta(&before);
         let (l1, a1, k1) = momenta(&after);
         let scale_l = before.mass[0] * before.len() as Real;
@@ -355,28 +345,9 @@ mod tests {
         assert!(fit1 < 0.05 * fit0, "non-rigid part {fit0} -> {fit1}");
     }
 
-    /// Mean squared deviation of the velocities from their least-squares rigid motion.
-    fn non_rigid(p: &Particles) -> Real {
-        let n = p.len() as Real;
-        let c = p.x.iter().copied().sum::<Vec3>() / n;
-        let vmean = p.v.iter().copied().sum::<Vec3>() / n;
-        let (mut inertia, mut moment) = (Mat3::ZERO, Vec3::ZERO);
-        for i in 0..p.len() {
-            let r = p.x[i] - c;
-            inertia += Mat3::from_diagonal(Vec3::splat(r.length_squared()))
-                - crate::elasticity::outer(r, r);
-            moment += r.cross(p.v[i] - vmean);
-        }
-        let omega = inertia.inverse() * moment;
-        (0..p.len())
-            .map(|i| (p.v[i] - vmean - omega.cross(p.x[i] - c)).length_squared())
-            .sum::<Real>()
-            / n
-    }
-
     #[test]
     fn zero_viscosity_leaves_the_velocities_alone() {
-        let (before, after) = step(0.0, 0.01);
+        let (before, after) = step(weiler(0.0), 0.01);
         for i in 0..before.len() {
             assert!((after.v[i] - before.v[i]).length() < 1e-5, "particle {i}");
         }

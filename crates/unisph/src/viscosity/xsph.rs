@@ -7,6 +7,7 @@ use crate::kernel::Kernel;
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::{Real, Vec3};
 
 /// Smooth `p.v` in place with per-material coefficients `c`; `scratch` holds the new field.
@@ -15,6 +16,7 @@ pub fn apply<K: Kernel>(
     c: &[Real],
     p: &mut Particles,
     ff: &NeighborList,
+    per: &Periodic,
     scratch: &mut Vec<Vec3>,
 ) {
     if c.iter().all(|&c| c == 0.0) {
@@ -30,7 +32,7 @@ pub fn apply<K: Kernel>(
         let mut dv = Vec3::ZERO;
         for &j in ff.of(i) {
             let j = j as usize;
-            dv += (v[j] - v[i]) * (m[j] / rho[j] * k.value(x[i] - x[j]));
+            dv += (v[j] - v[i]) * (m[j] / rho[j] * k.value(per.delta(x[i], x[j])));
         }
         v[i] + dv * ci
     }));

@@ -1,0 +1,285 @@
+//! Peer, Ihmsen, Cornelis & Teschner 2015, "An implicit viscosity formulation for SPH fluids"
+//! (METHODS.md §7.4): velocity-gradient reduction.
+//!
+//! From the velocity gradient G_i = (1/ρ_i) Σ_j m_j (v*_j − v*_i) ⊗ ∇W_ij, split into spin R,
+//! expansion V = ⅓ tr G I and shear S, the method builds a target gradient T_i = R + V + (1 − ξ) S
+//! (V dropped where the fluid is below rest density and expanding, so that free surfaces are not
+//! pulled apart) and finds the velocities whose kernel-weighted average reproduces it:
+//!
+//!   Σ_j m_j W_ij (v_i − v_j) + Σ_b ρ₀V_b W_ib (v_i − v_b) = Σ_j m_j W_ij ½(T_i + T_j) x_ij,
+//!
+//! over neighbours of the same material, walls at their surface velocity v_b. The left side is
+//! symmetric positive definite (one mass per material); its three components are solved together
+//! by CG with the diagonal as (Jacobi) preconditioner.
+//!
+//! ξ ∈ [0, 1] is the fraction of the shear removed per step: the method has no viscosity
+//! coefficient, and its parameter is not in Pa·s. It is not a Newtonian viscosity either: in the
+//! continuum the solve gives ∇²v = ∇·T = (1 − ξ/2) ∇²v* for a divergence-free flow, so every
+//! non-harmonic part of the velocity is damped by the same factor 1 − ξ/2 per step, whatever its
+//! wavelength, where a viscosity damps as ν k². A body force in a channel therefore drives a plug
+//! flow, not a parabola (tests/channel.rs measures it).
+
+use rayon::prelude::*;
+
+use crate::boundary::BoundarySet;
+use crate::elasticity::outer;
+use crate::kernel::Kernel;
+use crate::linsolve::{pcg, CgSettings, CgWorkspace};
+use crate::neighbors::NeighborList;
+use crate::parallel::CHUNK;
+use crate::particles::Particles;
+use crate::periodic::Periodic;
+use crate::pressure::SolveReport;
+use crate::viscosity::ViscosityMethod;
+use crate::{Mat3, Real, Vec3};
+
+/// Parameters of one material.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Peer2015 {
+    /// ξ, the fraction of shear removed per step (dimensionless, in [0, 1]).
+    pub shear_reduction: Real,
+    /// CG stops when ‖r‖ ≤ tolerance ‖b‖.
+    pub tolerance: Real,
+    pub max_iterations: u32,
+}
+
+/// Per-step arrays, kept for their allocations.
+#[derive(Default, Clone, Debug)]
+pub struct PeerSystem {
+    members: Vec<u32>,
+    local: Vec<u32>,
+    offsets: Vec<u32>,
+    /// (local neighbour, m_j W_ij) per pair of same-material members.
+    pairs: Vec<(u32, Real)>,
+    /// Diagonal Σ_j m_j W_ij + Σ_b ρ₀V_b W_ib per member.
+    diagonal: Vec<Real>,
+    rhs: Vec<Vec3>,
+    solution: Vec<Vec3>,
+    inverse_diagonal: Vec<Mat3>,
+    cg: CgWorkspace,
+}
+
+fn settings(methods: &[ViscosityMethod]) -> Vec<Option<Peer2015>> {
+    methods
+        .iter()
+        .map(|m| match m {
+            ViscosityMethod::Peer2015(p) => Some(*p),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Apply Peer 2015 to every material that uses it, for a step of `dt`: the accelerations `p.a`
+/// of their particles become (v_new − v)/Δt, v_new found from v* = v + Δt a.
+#[allow(clippy::too_many_arguments)]
+pub fn solve<K: Kernel>(
+    k: &K,
+    methods: &[ViscosityMethod],
+    p: &mut Particles,
+    ff: &NeighborList,
+    fb: &NeighborList,
+    b: &BoundarySet,
+    per: &Periodic,
+    dt: Real,
+    sys: &mut PeerSystem,
+) -> Option<SolveReport> {
+    let by_material = settings(methods);
+    if by_material.iter().all(Option::is_none) || dt <= 0.0 {
+        return None;
+    }
+    let n = p.len();
+    let mat = &p.material;
+    sys.members.clear();
+    sys.members
+        .extend((0..n as u32).filter(|&i| by_material[mat[i as usize] as usize].is_some()));
+    if sys.members.is_empty() {
+        return None;
+    }
+    sys.local.clear();
+    sys.local.resize(n, u32::MAX);
+    for (l, &i) in sys.members.iter().enumerate() {
+        sys.local[i as usize] = l as u32;
+    }
+    let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
+    let tolerance = by_material
+        .iter()
+        .flatten()
+        .map(|t| t.tolerance)
+        .fold(Real::INFINITY, Real::min);
+    let max_iterations = by_material
+        .iter()
+        .flatten()
+        .map(|t| t.max_iterations)
+        .max()
+        .unwrap_or(0);
+    let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
+    let (members, local) = (&sys.members, &sys.local);
+    let predicted = |i: usize| v[i] + a[i] * dt;
+    let same = |i: usize, j: usize| mat[j] == mat[i];
+
+    // Target gradients from v*.
+    let target: Vec<Mat3> = members
+        .par_iter()
+        .with_min_len(CHUNK)
+        .map(|&i| {
+            let i = i as usize;
+            let vi = predicted(i);
+            let mut g = Mat3::ZERO;
+            for &j in ff.of(i) {
+                let j = j as usize;
+                if same(i, j) {
+                    g += outer(predicted(j) - vi, k.grad(per.delta(x[i], x[j])) * m[j]);
+                }
+            }
+            g *= 1.0 / rho[i];
+            let spin = (g - g.transpose()) * 0.5;
+            let expansion =
+                Mat3::from_diagonal(Vec3::splat((g.x_axis.x + g.y_axis.y + g.z_axis.z) / 3.0));
+            let shear = (g + g.transpose()) * 0.5 - expansion;
+            let keep_expansion = !(rho[i] < rho0[i] && expansion.x_axis.x > 0.0);
+            let xi = params(i).shear_reduction;
+            spin + shear * (1.0 - xi)
+                + if keep_expansion {
+                    expansion
+                } else {
+                    Mat3::ZERO
+                }
+        })
+        .collect();
+
+    sys.offsets.clear();
+    sys.offsets.push(0);
+    let mut total = 0u32;
+    for &i in members {
+        let i = i as usize;
+        total += ff.of(i).iter().filter(|&&j| same(i, j as usize)).count() as u32;
+        sys.offsets.push(total);
+    }
+    sys.pairs.clear();
+    sys.pairs
+        .par_extend(members.par_iter().with_min_len(CHUNK).flat_map_iter(|&i| {
+            let i = i as usize;
+            ff.of(i)
+                .iter()
+                .filter(move |&&j| same(i, j as usize))
+                .map(move |&j| {
+                    let j = j as usize;
+                    (local[j], m[j] * k.value(per.delta(x[i], x[j])))
+                })
+        }));
+    let (offsets, pairs) = (&sys.offsets, &sys.pairs);
+    let row = |l: usize| offsets[l] as usize..offsets[l + 1] as usize;
+    // Diagonal and right-hand side: Σ_j m_j W_ij ½(T_i + T_j) x_ij + Σ_b ρ₀V_b W_ib v_b.
+    let rows: Vec<(Real, Vec3)> = (0..members.len())
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .map(|l| {
+            let i = members[l] as usize;
+            let (mut diag, mut rhs) = (0.0, Vec3::ZERO);
+            for (&(jl, mw), &j) in pairs[row(l)]
+                .iter()
+                .zip(ff.of(i).iter().filter(|&&j| same(i, j as usize)))
+            {
+                diag += mw;
+                let t = (target[l] + target[jl as usize]) * 0.5;
+                rhs += t * per.delta(x[i], x[j as usize]) * mw;
+            }
+            for &bj in fb.of(i) {
+                let bj = bj as usize;
+                let mw = rho0[i] * b.volume[bj] * k.value(per.delta(x[i], b.x[bj]));
+                diag += mw;
+                rhs += b.velocity(bj) * mw;
+            }
+            (diag, rhs)
+        })
+        .collect();
+    sys.diagonal.clear();
+    sys.diagonal.extend(rows.iter().map(|r| r.0));
+    sys.rhs.clear();
+    sys.rhs.extend(rows.iter().map(|r| r.1));
+    sys.inverse_diagonal.clear();
+    sys.inverse_diagonal.extend(
+        sys.diagonal
+            .iter()
+            .map(|&d| Mat3::from_diagonal(Vec3::splat(if d > 0.0 { 1.0 / d } else { 0.0 }))),
+    );
+    sys.solution.clear();
+    sys.solution
+        .extend(members.iter().map(|&i| predicted(i as usize)));
+    let diagonal = &sys.diagonal;
+    let apply = |q: &[Vec3], y: &mut [Vec3]| {
+        y.par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(l, y)| {
+                let mut acc = q[l] * diagonal[l];
+                for &(j, mw) in &pairs[row(l)] {
+                    acc -= q[j as usize] * mw;
+                }
+                *y = acc;
+            });
+    };
+    let report = pcg(
+        apply,
+        Some(&sys.inverse_diagonal),
+        &sys.rhs,
+        &mut sys.solution,
+        CgSettings {
+            tolerance,
+            max_iterations,
+        },
+        None,
+        &mut sys.cg,
+    );
+    // A particle with no neighbour at all (an empty row) keeps v*.
+    let new: Vec<Vec3> = members
+        .iter()
+        .enumerate()
+        .map(|(l, &i)| {
+            if sys.diagonal[l] > 0.0 {
+                sys.solution[l]
+            } else {
+                predicted(i as usize)
+            }
+        })
+        .collect();
+    for (&i, new) in sys.members.iter().zip(new) {
+        let i = i as usize;
+        p.a[i] = (new - p.v[i]) / dt;
+    }
+    Some(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::viscosity::testing::{momenta, non_rigid, step};
+
+    fn peer(xi: Real) -> ViscosityMethod {
+        ViscosityMethod::Peer2015(Peer2015 {
+            shear_reduction: xi,
+            tolerance: 1e-6,
+            max_iterations: 1000,
+        })
+    }
+
+    #[test]
+    fn full_shear_reduction_keeps_momentum_and_removes_shear() {
+        // ξ = 1 on a free block: the kernel-weighted averaging is symmetric and its right-hand
+        // side sums to zero, so the exact solution keeps the momentum. Without walls the system
+        // is singular (a uniform velocity is free), and Jacobi-preconditioned CG moves that
+        // component a little: 0.18 % of m N · 1 m/s here, hence the 0.5 % bound. The non-rigid
+        // part of the field drops.
+        let (before, after) = step(peer(1.0), 0.01);
+        let (l0, _, k0) = momenta(&before);
+        let (l1, _, k1) = momenta(&after);
+        let scale_l = before.mass[0] * before.len() as Real;
+        assert!(
+            (l1 - l0).length() < 5e-3 * scale_l,
+            "linear momentum {l0} -> {l1}"
+        );
+        assert!(k1 < k0, "kinetic energy {k0} -> {k1}");
+        let (fit0, fit1) = (non_rigid(&before), non_rigid(&after));
+        assert!(fit1 < 0.7 * fit0, "non-rigid part {fit0} -> {fit1}");
+    }
+}
