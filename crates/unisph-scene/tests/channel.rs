@@ -180,21 +180,26 @@ const PEER: &str =
     r#"{ "method": "peer2015", "shear_reduction": 0.1, "tolerance": 1e-6, "max_iterations": 500 }"#;
 
 #[test]
-fn peer2015_cannot_carry_a_body_force_driven_channel_flow() {
-    // Peer 2015 keeps the velocity whose kernel average reproduces a target gradient made from
-    // v*'s gradient. A uniform body force adds a uniform velocity, which has no gradient, and the
-    // walls in the solve (held at their velocity, as SPlisHSPlasH's density-weighted diagonal
-    // holds them) fix the constant: the force never reaches the fluid. (The continuum analysis
-    // is in `unisph::viscosity::peer2015`.) The Poiseuille parabola would have a mean of
-    // 6.7 mm/s; the measured flow is nil, so this method is left out of the Poiseuille test.
+fn peer2015_drives_a_plug_not_a_parabola_in_a_channel() {
+    // The continuum analysis in `unisph::viscosity::peer2015`: the filter damps every
+    // non-harmonic part of the velocity by the same factor per step, so a body force is held back
+    // at the walls only and the interior moves as a plug. A parabola has u_max / u_mean = 1.5.
     let f = 2.0;
     let mut w = channel(PEER, f, 0.0);
     let (profile, _) = steady_profile(&mut w, |_| 1.0);
+    print("peer2015", &profile, |y| {
+        f * y * (GAP - y) / (2.0 * MU / 1000.0)
+    });
     let mean = profile.iter().map(|p| p.1 as f64).sum::<f64>() / profile.len() as f64;
-    let parabola_mean = f * GAP * GAP / (12.0 * MU / 1000.0);
+    let max = profile.iter().map(|p| p.1 as f64).fold(0.0, f64::max);
     println!(
-        "peer2015 channel: mean velocity {mean:.3e} m/s against the parabola's {parabola_mean:.3e} m/s, {} steps",
+        "peer2015 channel: u_max / u_mean = {:.3}, mean {mean:.3e} m/s, {} steps",
+        max / mean,
         w.steps
     );
-    assert!(mean.abs() < 0.01 * parabola_mean, "mean {mean} m/s");
+    assert!(
+        mean > 0.0 && max / mean < 1.2,
+        "u_max / u_mean = {}",
+        max / mean
+    );
 }

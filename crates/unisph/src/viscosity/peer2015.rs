@@ -1,7 +1,7 @@
 //! Peer, Ihmsen, Cornelis & Teschner 2015, "An implicit viscosity formulation for SPH fluids"
 //! (METHODS.md §7.4): velocity-gradient reduction.
 //!
-//! From the velocity gradient G_i = (1/ρ_i) Σ_j m_j (v*_j − v*_i) ⊗ ∇W_ij, split into spin R,
+//! From the velocity gradient G_i = (1/ρ_i) Σ_j m_j (v_j − v_i) ⊗ ∇W_ij, split into spin R,
 //! expansion V = ⅓ tr G I and shear S, the method builds a target gradient T_i = R + V + (1 − ξ) S
 //! (V dropped where the fluid is below rest density and expanding, so that free surfaces are not
 //! pulled apart) and finds the velocities whose kernel-weighted average reproduces it:
@@ -14,10 +14,13 @@
 //!
 //! ξ ∈ [0, 1] is the fraction of the shear removed per step: the method has no viscosity
 //! coefficient, and its parameter is not in Pa·s. It is not a Newtonian viscosity either: in the
-//! continuum the solve gives ∇²v = ∇·T = (1 − ξ/2) ∇²v* for a divergence-free flow, so every
+//! continuum the solve gives ∇²v_new = ∇·T = (1 − ξ/2) ∇²v for a divergence-free flow, so every
 //! non-harmonic part of the velocity is damped by the same factor 1 − ξ/2 per step, whatever its
-//! wavelength, where a viscosity damps as ν k². A body force in a channel therefore drives a plug
-//! flow, not a parabola (tests/channel.rs measures it).
+//! wavelength, where a viscosity damps as ν k²; walls enter only through the diagonal, holding
+//! their neighbours towards v_b. The step's accelerations are added after the filter (as in
+//! SPlisHSPlasH, which filters the velocities before its non-pressure forces are integrated).
+//! A body force in a channel therefore drives a flat plug held back at the walls, not a parabola
+//! (tests/channel.rs measures it).
 
 use rayon::prelude::*;
 
@@ -69,8 +72,9 @@ fn settings(methods: &[ViscosityMethod]) -> Vec<Option<Peer2015>> {
         .collect()
 }
 
-/// Apply Peer 2015 to every material that uses it, for a step of `dt`: the accelerations `p.a`
-/// of their particles become (v_new − v)/Δt, v_new found from v* = v + Δt a.
+/// Apply Peer 2015 to every material that uses it, for a step of `dt`: the filtered velocity
+/// change of their particles, (v_new − v)/Δt with v_new found from the step's starting velocity
+/// v, is added to their accelerations `p.a`.
 #[allow(clippy::too_many_arguments)]
 pub fn solve<K: Kernel>(
     k: &K,
@@ -114,7 +118,10 @@ pub fn solve<K: Kernel>(
         .unwrap_or(0);
     let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
     let (members, local) = (&sys.members, &sys.local);
-    let predicted = |i: usize| v[i] + a[i] * dt;
+    // The filter acts on the velocities the step starts from; this step's accelerations (gravity,
+    // explicit forces) are added after it, as in SPlisHSPlasH, so that a uniform acceleration
+    // is not filtered away.
+    let predicted = |i: usize| v[i];
     let same = |i: usize, j: usize| mat[j] == mat[i];
 
     // Target gradients from v*.
@@ -245,7 +252,7 @@ pub fn solve<K: Kernel>(
         .collect();
     for (&i, new) in sys.members.iter().zip(new) {
         let i = i as usize;
-        p.a[i] = (new - p.v[i]) / dt;
+        p.a[i] += (new - p.v[i]) / dt;
     }
     Some(report)
 }
