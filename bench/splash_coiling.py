@@ -29,6 +29,9 @@ def main():
     ap.add_argument("--method", default="Weiler2018", choices=["Weiler2018", "Takahashi2015", "Peer2015"])
     ap.add_argument("--end-time", type=float, default=2.0)
     ap.add_argument("--akinci", action="store_true", help="Akinci 2012 wall particles instead of volume maps")
+    ap.add_argument("--track", metavar="FILE.csv",
+                    help="every 0.05 s, write the centre of the rope's particles 0.3-0.6 m above "
+                    "the floor (t, count, x, z): coiling turns it round the axis, folding swings it")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", "splash_coiling"))
     args = ap.parse_args()
 
@@ -75,9 +78,21 @@ def main():
           "iterations read as", read_iterations(), type(visc).__name__)
     st = {"steps": 0, "vit": 0, "vit_max": 0, "it": 0, "cb": 0.0, "t_first": None}
 
+    track = open(args.track, "w") if args.track else None
+    if track:
+        track.write("t,count,x,z\n")
+    st["next_track"] = 0.0
+
     def on_step():
         c0 = time.perf_counter()
         st["steps"] += 1
+        if track and tm.getTime() >= st["next_track"]:
+            st["next_track"] += 0.05
+            p = np.frombuffer(fm.getFieldBuffer("position"), dtype=np.float32, count=3 * n).reshape(n, 3)
+            band = (p[:, 1] > 0.3) & (p[:, 1] < 0.6)
+            if band.any():
+                c = p[band].mean(axis=0)
+                track.write("%.4f,%d,%.5f,%.5f\n" % (tm.getTime(), band.sum(), c[0], c[2]))
         vit = read_iterations()
         st["vit"] += vit
         st["vit_max"] = max(st["vit_max"], vit)
