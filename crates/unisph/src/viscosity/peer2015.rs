@@ -116,7 +116,7 @@ pub fn solve<K: Kernel>(
         .map(|t| t.max_iterations)
         .max()
         .unwrap_or(0);
-    let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
+    let (x, v, m, rho, rho0) = (&p.x, &p.v, &p.mass, &p.density, &p.rest_density);
     let (members, local) = (&sys.members, &sys.local);
     // The filter acts on the velocities the step starts from; this step's accelerations (gravity,
     // explicit forces) are added after it, as in SPlisHSPlasH, so that a uniform acceleration
