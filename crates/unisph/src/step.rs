@@ -114,7 +114,7 @@ impl World {
             let methods: Vec<_> = self.materials.iter().map(|m| m.viscosity).collect();
             let c = self.laplacian;
             self.stats.viscosity = prof.time("viscosity (implicit)", || {
-                crate::viscosity::weiler2018::solve(
+                crate::viscosity::solve_implicit(
                     k,
                     &methods,
                     &mut self.particles,
@@ -124,39 +124,9 @@ impl World {
                     &self.settings.periodic,
                     c,
                     dt,
-                    &mut self.viscosity_system,
+                    &mut self.viscosity_systems,
                 )
             });
-            let takahashi = prof.time("viscosity (implicit)", || {
-                crate::viscosity::takahashi2015::solve(
-                    k,
-                    &methods,
-                    &mut self.particles,
-                    &self.neighbors.fluid,
-                    &self.neighbors.boundary,
-                    &self.boundary,
-                    &self.settings.periodic,
-                    c,
-                    dt,
-                    &mut self.takahashi_system,
-                )
-            });
-            let peer = prof.time("viscosity (implicit)", || {
-                crate::viscosity::peer2015::solve(
-                    k,
-                    &methods,
-                    &mut self.particles,
-                    &self.neighbors.fluid,
-                    &self.neighbors.boundary,
-                    &self.boundary,
-                    &self.settings.periodic,
-                    dt,
-                    &mut self.peer_system,
-                )
-            });
-            for r in [takahashi, peer].into_iter().flatten() {
-                self.stats.viscosity = crate::elasticity::merge(self.stats.viscosity, r);
-            }
         }
         if !self.solids.is_empty() {
             self.stats.elasticity = self.elastic_accelerations(dt, prof);

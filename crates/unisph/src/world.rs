@@ -81,9 +81,7 @@ pub struct World {
     pub stats: StepStats,
     pub(crate) pressure_system: PressureSystem,
     pub(crate) contact_scratch: crate::contact::ContactScratch,
-    pub(crate) viscosity_system: crate::viscosity::weiler2018::ViscositySystem,
-    pub(crate) takahashi_system: crate::viscosity::takahashi2015::TakahashiSystem,
-    pub(crate) peer_system: crate::viscosity::peer2015::PeerSystem,
+    pub(crate) viscosity_systems: crate::viscosity::ImplicitSystems,
     pub(crate) scratch: Vec<Vec3>,
     /// The viscous Laplacian's coefficient C at this kernel and spacing
     /// (`viscosity::laplacian_coefficient`).
@@ -163,9 +161,7 @@ impl World {
             stats: StepStats::default(),
             pressure_system: PressureSystem::default(),
             contact_scratch: Default::default(),
-            viscosity_system: Default::default(),
-            takahashi_system: Default::default(),
-            peer_system: Default::default(),
+            viscosity_systems: Default::default(),
             scratch: Vec::new(),
             laplacian,
         })

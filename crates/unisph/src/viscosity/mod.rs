@@ -10,8 +10,84 @@ pub use peer2015::Peer2015;
 pub use takahashi2015::Takahashi2015;
 pub use weiler2018::Weiler2018;
 
+use crate::boundary::BoundarySet;
 use crate::kernel::Kernel;
+use crate::linsolve::CgSettings;
+use crate::neighbors::NeighborList;
+use crate::particles::Particles;
+use crate::periodic::Periodic;
+use crate::pressure::SolveReport;
 use crate::Real;
+
+/// The particles whose material `uses` a method, in particle order, into `members`, and each
+/// particle's index among them into `local` (`u32::MAX` for the others). False if there are none.
+pub(crate) fn collect_members(
+    material: &[u16],
+    uses: impl Fn(usize) -> bool,
+    members: &mut Vec<u32>,
+    local: &mut Vec<u32>,
+) -> bool {
+    members.clear();
+    members.extend((0..material.len() as u32).filter(|&i| uses(material[i as usize] as usize)));
+    local.clear();
+    local.resize(material.len(), u32::MAX);
+    for (l, &i) in members.iter().enumerate() {
+        local[i as usize] = l as u32;
+    }
+    !members.is_empty()
+}
+
+/// One CG stopping rule for the materials of a method: the tightest tolerance and the most
+/// iterations any of them asks for (`stop` gives a material's pair).
+pub(crate) fn cg_settings<T>(
+    by_material: &[Option<T>],
+    stop: impl Fn(&T) -> (Real, u32),
+) -> CgSettings {
+    let (mut tolerance, mut max_iterations) = (Real::INFINITY, 0);
+    for (t, m) in by_material.iter().flatten().map(stop) {
+        tolerance = tolerance.min(t);
+        max_iterations = max_iterations.max(m);
+    }
+    CgSettings {
+        tolerance,
+        max_iterations,
+    }
+}
+
+/// Scratch of the implicit viscosity solves, kept between steps for the allocations.
+#[derive(Default, Clone, Debug)]
+pub struct ImplicitSystems {
+    weiler: weiler2018::ViscositySystem,
+    takahashi: takahashi2015::TakahashiSystem,
+    peer: peer2015::PeerSystem,
+}
+
+/// Run every implicit viscosity method some material uses, for a step of `dt` (each replaces or
+/// adds to the accelerations of its own materials' particles, see the methods); the report
+/// merges theirs (most iterations, largest residual). None if no material uses one.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_implicit<K: Kernel>(
+    k: &K,
+    methods: &[ViscosityMethod],
+    p: &mut Particles,
+    ff: &NeighborList,
+    fb: &NeighborList,
+    b: &BoundarySet,
+    per: &Periodic,
+    c: Real,
+    dt: Real,
+    sys: &mut ImplicitSystems,
+) -> Option<SolveReport> {
+    let reports = [
+        weiler2018::solve(k, methods, p, ff, fb, b, per, c, dt, &mut sys.weiler),
+        takahashi2015::solve(k, methods, p, ff, fb, b, per, c, dt, &mut sys.takahashi),
+        peer2015::solve(k, methods, p, ff, fb, b, per, dt, &mut sys.peer),
+    ];
+    reports
+        .into_iter()
+        .flatten()
+        .fold(None, crate::elasticity::merge)
+}
 
 /// The constant C of the Morris-type Laplacian a_i = C ν Σ_j V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²)
 /// ∇W_ij used by `standard` and `weiler2018`, for kernel `k` at particle spacing `d`.
@@ -165,44 +241,18 @@ pub(crate) mod testing {
         };
         let (b, per, methods) = (BoundarySet::default(), Periodic::none(), [method]);
         let c = super::laplacian_coefficient(&k, d);
-        let report = match method {
-            ViscosityMethod::Weiler2018(_) => super::weiler2018::solve(
-                &k,
-                &methods,
-                &mut p,
-                &ff,
-                &fb,
-                &b,
-                &per,
-                c,
-                dt,
-                &mut Default::default(),
-            ),
-            ViscosityMethod::Takahashi2015(_) => super::takahashi2015::solve(
-                &k,
-                &methods,
-                &mut p,
-                &ff,
-                &fb,
-                &b,
-                &per,
-                c,
-                dt,
-                &mut Default::default(),
-            ),
-            ViscosityMethod::Peer2015(_) => super::peer2015::solve(
-                &k,
-                &methods,
-                &mut p,
-                &ff,
-                &fb,
-                &b,
-                &per,
-                dt,
-                &mut Default::default(),
-            ),
-            _ => panic!("not an implicit method"),
-        }
+        let report = super::solve_implicit(
+            &k,
+            &methods,
+            &mut p,
+            &ff,
+            &fb,
+            &b,
+            &per,
+            c,
+            dt,
+            &mut Default::default(),
+        )
         .expect("an implicit material");
         assert!(report.converged, "{report:?}");
         let mut after = p.clone();

@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use crate::boundary::BoundarySet;
 use crate::elasticity::outer;
 use crate::kernel::Kernel;
-use crate::linsolve::{pcg, CgSettings, CgWorkspace};
+use crate::linsolve::{pcg, CgWorkspace};
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
@@ -91,31 +91,13 @@ pub fn solve<K: Kernel>(
     if by_material.iter().all(Option::is_none) || dt <= 0.0 {
         return None;
     }
-    let n = p.len();
     let mat = &p.material;
-    sys.members.clear();
-    sys.members
-        .extend((0..n as u32).filter(|&i| by_material[mat[i as usize] as usize].is_some()));
-    if sys.members.is_empty() {
+    let uses = |m: usize| by_material[m].is_some();
+    if !super::collect_members(mat, uses, &mut sys.members, &mut sys.local) {
         return None;
     }
-    sys.local.clear();
-    sys.local.resize(n, u32::MAX);
-    for (l, &i) in sys.members.iter().enumerate() {
-        sys.local[i as usize] = l as u32;
-    }
     let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
-    let tolerance = by_material
-        .iter()
-        .flatten()
-        .map(|t| t.tolerance)
-        .fold(Real::INFINITY, Real::min);
-    let max_iterations = by_material
-        .iter()
-        .flatten()
-        .map(|t| t.max_iterations)
-        .max()
-        .unwrap_or(0);
+    let cg = super::cg_settings(&by_material, |t| (t.tolerance, t.max_iterations));
     let (x, v, m, rho, rho0) = (&p.x, &p.v, &p.mass, &p.density, &p.rest_density);
     let (members, local) = (&sys.members, &sys.local);
     // The filter acts on the velocities the step starts from; this step's accelerations (gravity,
@@ -231,10 +213,7 @@ pub fn solve<K: Kernel>(
         Some(&sys.inverse_diagonal),
         &sys.rhs,
         &mut sys.solution,
-        CgSettings {
-            tolerance,
-            max_iterations,
-        },
+        cg,
         None,
         &mut sys.cg,
     );

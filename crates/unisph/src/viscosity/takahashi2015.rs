@@ -36,7 +36,7 @@ use rayon::prelude::*;
 use crate::boundary::BoundarySet;
 use crate::elasticity::outer;
 use crate::kernel::Kernel;
-use crate::linsolve::{pcg, CgSettings, CgWorkspace};
+use crate::linsolve::{pcg, CgWorkspace};
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
@@ -156,37 +156,20 @@ pub fn solve<K: Kernel>(
     if by_material.iter().all(Option::is_none) || dt <= 0.0 {
         return None;
     }
-    let n = p.len();
     let mat = &p.material;
     // Taken out of `sys` for the solve, which borrows `sys` mutably in its product.
     let (mut members_v, mut local_v) = (
         std::mem::take(&mut sys.members),
         std::mem::take(&mut sys.local),
     );
-    members_v.clear();
-    members_v.extend((0..n as u32).filter(|&i| by_material[mat[i as usize] as usize].is_some()));
-    if members_v.is_empty() {
+    let uses = |m: usize| by_material[m].is_some();
+    if !super::collect_members(mat, uses, &mut members_v, &mut local_v) {
         sys.members = members_v;
         sys.local = local_v;
         return None;
     }
-    local_v.clear();
-    local_v.resize(n, u32::MAX);
-    for (l, &i) in members_v.iter().enumerate() {
-        local_v[i as usize] = l as u32;
-    }
     let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
-    let tolerance = by_material
-        .iter()
-        .flatten()
-        .map(|t| t.tolerance)
-        .fold(Real::INFINITY, Real::min);
-    let max_iterations = by_material
-        .iter()
-        .flatten()
-        .map(|t| t.max_iterations)
-        .max()
-        .unwrap_or(0);
+    let cg_stop = super::cg_settings(&by_material, |t| (t.tolerance, t.max_iterations));
     let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
     let (members, local) = (&members_v, &local_v);
 
@@ -314,10 +297,7 @@ pub fn solve<K: Kernel>(
             Some(&inverse_mass),
             &rhs,
             &mut solution,
-            CgSettings {
-                tolerance,
-                max_iterations,
-            },
+            cg_stop,
             None,
             &mut cg,
         )

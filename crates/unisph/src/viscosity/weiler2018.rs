@@ -25,7 +25,7 @@ use rayon::prelude::*;
 
 use crate::boundary::BoundarySet;
 use crate::kernel::Kernel;
-use crate::linsolve::{pcg, CgSettings, CgWorkspace};
+use crate::linsolve::{pcg, CgWorkspace};
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
@@ -224,31 +224,12 @@ pub fn solve<K: Kernel>(
     if by_material.iter().all(Option::is_none) || dt <= 0.0 {
         return None;
     }
-    let n = p.len();
     let mat = &p.material;
-    sys.members.clear();
-    sys.members
-        .extend((0..n as u32).filter(|&i| by_material[mat[i as usize] as usize].is_some()));
-    if sys.members.is_empty() {
+    let uses = |m: usize| by_material[m].is_some();
+    if !super::collect_members(mat, uses, &mut sys.members, &mut sys.local) {
         return None;
     }
-    sys.local.clear();
-    sys.local.resize(n, u32::MAX);
-    for (l, &i) in sys.members.iter().enumerate() {
-        sys.local[i as usize] = l as u32;
-    }
-    let tolerance = by_material
-        .iter()
-        .flatten()
-        .map(|w| w.tolerance)
-        .fold(Real::INFINITY, Real::min);
-    let max_iterations = by_material
-        .iter()
-        .flatten()
-        .map(|w| w.max_iterations)
-        .max()
-        .unwrap_or(0);
-
+    let cg = super::cg_settings(&by_material, |w| (w.tolerance, w.max_iterations));
     let (v, a, m) = (&p.v, &p.a, &p.mass);
     let mu = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.mu);
     let mu_b = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.boundary_mu);
@@ -291,10 +272,7 @@ pub fn solve<K: Kernel>(
         Some(&sys.inverse_blocks),
         &sys.rhs,
         &mut sys.solution,
-        CgSettings {
-            tolerance,
-            max_iterations,
-        },
+        cg,
         None,
         &mut sys.cg,
     );
