@@ -124,6 +124,30 @@ impl Periodic {
     }
 }
 
+/// How a pair vector x_i − x_j is taken: the hot loops of the iterative solvers are compiled
+/// once for open domains ([`Open`], a plain subtraction) and once for periodic ones.
+pub trait PairVector: Copy + Sync {
+    fn delta(&self, a: Vec3, b: Vec3) -> Vec3;
+}
+
+/// No periodic axis: x_i − x_j as it is.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Open;
+
+impl PairVector for Open {
+    #[inline(always)]
+    fn delta(&self, a: Vec3, b: Vec3) -> Vec3 {
+        a - b
+    }
+}
+
+impl PairVector for Periodic {
+    #[inline(always)]
+    fn delta(&self, a: Vec3, b: Vec3) -> Vec3 {
+        Periodic::delta(self, a, b)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -42,7 +42,7 @@ use crate::kernel::Kernel;
 use crate::neighbors::NeighborList;
 use crate::parallel::{SharedMut, CHUNK};
 use crate::particles::Particles;
-use crate::periodic::Periodic;
+use crate::periodic::{Open, PairVector, Periodic};
 use crate::{Real, Vec3};
 
 /// Per-step state of the pressure system, kept between steps only for its allocations.
@@ -398,10 +398,24 @@ impl PressureSystem {
     /// D_i(v) = v_i·g_i − Σ_j v_j·V_j ∇W_ij: the rate of change of ρ̃_i (1/s).
     #[inline(always)]
     fn divergence_of(&self, ff: &NeighborList, v: &[Vec3], i: usize) -> Real {
+        if self.periodic.any() {
+            self.divergence_with(&self.periodic, ff, v, i)
+        } else {
+            self.divergence_with(&Open, ff, v, i)
+        }
+    }
+
+    #[inline(always)]
+    fn divergence_with<P: PairVector>(
+        &self,
+        per: &P,
+        ff: &NeighborList,
+        v: &[Vec3],
+        i: usize,
+    ) -> Real {
         let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
         let x = &self.x;
         let xi = x[i];
-        let per = &self.periodic;
         let mut d = v[i].dot(self.grad_sum[i]);
         for (&sc, &j) in self.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
             let j = j as usize;
@@ -450,14 +464,28 @@ impl PressureSystem {
     /// G(q)_i = −(q_i g_i + Σ_j q_j V_j ∇W_ij + Σ_b q_b V_b ∇W_ib)/ρ₀_i into `self.accel` (the
     /// wall term only while the wall rows are active).
     pub fn gradient(&mut self, ff: &NeighborList, fb: &NeighborList, q: &[Real]) {
+        let per = self.periodic;
+        if per.any() {
+            self.gradient_with(&per, ff, fb, q)
+        } else {
+            self.gradient_with(&Open, ff, fb, q)
+        }
+    }
+
+    fn gradient_with<P: PairVector>(
+        &mut self,
+        per: &P,
+        ff: &NeighborList,
+        fb: &NeighborList,
+        q: &[Real],
+    ) {
         let walls = self.wall_active;
         let (wall_pair, qb) = (&self.wall_pair, &self.wall.q_sample);
-        let (pair, gs, inv_rho0, x, per) = (
+        let (pair, gs, inv_rho0, x) = (
             &self.pair_grad,
             &self.grad_sum,
             &self.inv_rest_density,
             &self.x,
-            &self.periodic,
         );
         self.accel
             .par_iter_mut()
