@@ -228,12 +228,20 @@ impl World {
         } else {
             0
         };
-        // Implicit viscosity: ≈ 40 pairs of (index, u_ij), two blocks and six vectors per member.
-        let viscous = if self.materials.iter().any(|m| m.viscosity.is_implicit()) {
-            40 * (4 + v) + 2 * std::mem::size_of::<crate::Mat3>() + 6 * v + 12
-        } else {
-            0
-        };
+        // Implicit viscosity: ≈ 40 pairs of (index, u_ij), two blocks and six vectors per member;
+        // Takahashi 2015 holds its own pairs (index, m_j ∇W_ij) and stresses beside those.
+        let mat3 = std::mem::size_of::<crate::Mat3>();
+        let mut viscous = 0;
+        if self.materials.iter().any(|m| m.viscosity.is_implicit()) {
+            viscous += 40 * (4 + v) + 2 * mat3 + 6 * v + 12;
+        }
+        if self
+            .materials
+            .iter()
+            .any(|m| matches!(m.viscosity, ViscosityMethod::Takahashi2015(_)))
+        {
+            viscous += 40 * (4 + v) + 3 * mat3 + 2 * v;
+        }
         n * (per_particle + implicit + wall_pairs + viscous)
             + self.boundary.len() * per_boundary
             + self.solids.bytes()
