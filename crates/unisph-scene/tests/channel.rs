@@ -203,3 +203,33 @@ fn peer2015_drives_a_plug_not_a_parabola_in_a_channel() {
         max / mean
     );
 }
+
+#[test]
+fn periodic_implicit_runs_do_not_depend_on_the_thread_count() {
+    // 40 steps of each implicit method in the sheared, periodic channel (images across both
+    // periodic axes, moving wall, CG solves): positions and velocities identical on 1 and 3
+    // threads.
+    for (name, viscosity) in [
+        ("weiler2018", WEILER),
+        ("takahashi2015", TAKAHASHI),
+        ("peer2015", PEER),
+    ] {
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    let mut w = channel(viscosity, 2.0, 0.01);
+                    for _ in 0..40 {
+                        w.step(0.005).unwrap_or_else(|e| panic!("{e}"));
+                    }
+                    (w.particles.x.clone(), w.particles.v.clone())
+                })
+        };
+        assert!(
+            run(1) == run(3),
+            "{name}: results differ between 1 and 3 threads"
+        );
+    }
+}
