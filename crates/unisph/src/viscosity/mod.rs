@@ -37,6 +37,56 @@ pub(crate) fn collect_members(
     !members.is_empty()
 }
 
+/// The same-material neighbour pairs of `members` as compressed rows: `offsets` (one more than
+/// members) and `pairs[offsets[l]..offsets[l + 1]]` = `pair(i, j)` for member l = particle i and
+/// each neighbour j of its material, in neighbour-list order. Each row is written by one task
+/// into its own slots (no per-pair iterator chains).
+pub(crate) fn same_material_pairs<T: Copy + Default + Send + Sync>(
+    members: &[u32],
+    material: &[u16],
+    ff: &NeighborList,
+    offsets: &mut Vec<u32>,
+    pairs: &mut Vec<T>,
+    pair: impl Fn(usize, usize) -> T + Sync,
+) {
+    use rayon::prelude::*;
+    offsets.clear();
+    offsets.push(0);
+    let mut total = 0u32;
+    for &i in members {
+        let i = i as usize;
+        let mi = material[i];
+        total += ff
+            .of(i)
+            .iter()
+            .filter(|&&j| material[j as usize] == mi)
+            .count() as u32;
+        offsets.push(total);
+    }
+    pairs.clear();
+    pairs.resize(total as usize, T::default());
+    let out = crate::parallel::SharedMut::new(pairs);
+    let offsets = &*offsets;
+    members
+        .par_iter()
+        .enumerate()
+        .with_min_len(crate::parallel::CHUNK)
+        .for_each(|(l, &i)| {
+            let i = i as usize;
+            let mi = material[i];
+            let mut slot = offsets[l] as usize;
+            for &j in ff.of(i) {
+                let j = j as usize;
+                if material[j] == mi {
+                    // SAFETY: row l's slots offsets[l]..offsets[l + 1] are written by this task
+                    // only, and the filter is the one that counted them.
+                    unsafe { out.write(slot, pair(i, j)) };
+                    slot += 1;
+                }
+            }
+        });
+}
+
 /// One CG stopping rule for the materials of a method: the tightest tolerance and the most
 /// iterations any of them asks for (`stop` gives a material's pair).
 pub(crate) fn cg_settings<T>(

@@ -136,26 +136,14 @@ pub fn solve<K: Kernel>(
         })
         .collect();
 
-    sys.offsets.clear();
-    sys.offsets.push(0);
-    let mut total = 0u32;
-    for &i in members {
-        let i = i as usize;
-        total += ff.of(i).iter().filter(|&&j| same(i, j as usize)).count() as u32;
-        sys.offsets.push(total);
-    }
-    sys.pairs.clear();
-    sys.pairs
-        .par_extend(members.par_iter().with_min_len(CHUNK).flat_map_iter(|&i| {
-            let i = i as usize;
-            ff.of(i)
-                .iter()
-                .filter(move |&&j| same(i, j as usize))
-                .map(move |&j| {
-                    let j = j as usize;
-                    (local[j], m[j] * k.value(per.delta(x[i], x[j])))
-                })
-        }));
+    super::same_material_pairs(
+        members,
+        mat,
+        ff,
+        &mut sys.offsets,
+        &mut sys.pairs,
+        |i, j| (local[j], m[j] * k.value(per.delta(x[i], x[j]))),
+    );
     let (offsets, pairs) = (&sys.offsets, &sys.pairs);
     let row = |l: usize| offsets[l] as usize..offsets[l + 1] as usize;
     // Diagonal and right-hand side: Σ_j m_j W_ij ½(T_i + T_j) x_ij + Σ_b ρ₀V_b W_ib v_b.

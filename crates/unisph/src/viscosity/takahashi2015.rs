@@ -173,30 +173,14 @@ pub fn solve<K: Kernel>(
     let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
     let (members, local) = (&members_v, &local_v);
 
-    sys.offsets.clear();
-    sys.offsets.push(0);
-    let mut total = 0u32;
-    for &i in members {
-        let i = i as usize;
-        total += ff
-            .of(i)
-            .iter()
-            .filter(|&&j| mat[j as usize] == mat[i])
-            .count() as u32;
-        sys.offsets.push(total);
-    }
-    sys.pairs.clear();
-    sys.pairs
-        .par_extend(members.par_iter().with_min_len(CHUNK).flat_map_iter(|&i| {
-            let i = i as usize;
-            ff.of(i)
-                .iter()
-                .filter(move |&&j| mat[j as usize] == mat[i])
-                .map(move |&j| {
-                    let j = j as usize;
-                    (local[j], k.grad(per.delta(x[i], x[j])) * m[j])
-                })
-        }));
+    super::same_material_pairs(
+        members,
+        mat,
+        ff,
+        &mut sys.offsets,
+        &mut sys.pairs,
+        |i, j| (local[j], k.grad(per.delta(x[i], x[j])) * m[j]),
+    );
     let walls: Vec<(Vec3, Mat3)> = members
         .par_iter()
         .with_min_len(CHUNK)

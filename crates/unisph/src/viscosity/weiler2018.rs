@@ -110,35 +110,20 @@ impl Laplacian {
             let r = r2.sqrt();
             k.dw(r) / (r.max(1e-9) * (r2 + eps))
         };
-        self.offsets.clear();
-        self.offsets.push(0);
-        let mut total = 0u32;
-        for &i in members {
-            let i = i as usize;
-            total += ff
-                .of(i)
-                .iter()
-                .filter(|&&j| mat[j as usize] == mat[i])
-                .count() as u32;
-            self.offsets.push(total);
-        }
         // u_ij in neighbour-list order.
-        self.pairs.clear();
-        let (mu, mu_b) = (&mu, &mu_b);
-        self.pairs
-            .par_extend(members.par_iter().with_min_len(CHUNK).flat_map_iter(|&i| {
-                let i = i as usize;
-                let (mu_i, vi) = (mu(i), volume(i));
-                ff.of(i)
-                    .iter()
-                    .filter(move |&&j| mat[j as usize] == mat[i])
-                    .map(move |&j| {
-                        let j = j as usize;
-                        let d = per.delta(x[i], x[j]);
-                        let w = -c * mu_i * vi * volume(j) * weight(d);
-                        (local[j], d * w.max(0.0).sqrt())
-                    })
-            }));
+        let mu_b = &mu_b;
+        super::same_material_pairs(
+            members,
+            mat,
+            ff,
+            &mut self.offsets,
+            &mut self.pairs,
+            |i, j| {
+                let d = per.delta(x[i], x[j]);
+                let w = -c * mu(i) * volume(i) * volume(j) * weight(d);
+                (local[j], d * w.max(0.0).sqrt())
+            },
+        );
         let walls: Vec<(Mat3, Vec3)> = members
             .par_iter()
             .with_min_len(CHUNK)
