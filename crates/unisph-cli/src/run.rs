@@ -53,6 +53,17 @@ pub fn check(scene: &Path) -> ExitCode {
     println!("  boundary particles  {}", s.boundary_particles);
     println!("  spacing d           {} m", s.spacing);
     println!("  support radius h    {} m", s.support_radius);
+    let per = &built.world.settings.periodic;
+    if per.any() {
+        let axes: Vec<String> = (0..3)
+            .filter(|&a| per.is_periodic(a))
+            .map(|a| {
+                let (lo, l) = (per.min(a), per.length(a));
+                format!("{} [{lo}, {}] m", ["x", "y", "z"][a], lo + l)
+            })
+            .collect();
+        println!("  periodic axes       {}", axes.join(", "));
+    }
     println!("  pressure            {}", s.pressure);
     let mem = built.world.estimated_memory();
     println!(

@@ -830,3 +830,32 @@ fn every_example_scene_passes_check() {
     // dam_break, dam_break_dfsph, hydrostatic, cantilever, elastic_cubes_into_water, folding_bar.
     assert!(checked >= 6, "{checked} scenes");
 }
+
+#[test]
+fn check_names_the_periodic_axes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("channel.json");
+    std::fs::write(
+        &path,
+        r#"{
+  "simulation": { "particle_radius": 0.0005, "end_time": 0.01, "pressure": { "method": "dfsph" },
+                  "periodic": { "x": [0, 0.006], "z": [0, 0.004] } },
+  "materials": { "oil": { "density": 1000 } },
+  "objects": [
+    { "type": "fluid_block", "material": "oil", "min": [0, 0, 0], "max": [0.006, 0.004, 0.004] },
+    { "type": "wall_block", "min": [0, -0.002, 0], "max": [0.006, 0, 0.004] }
+  ]
+}"#,
+    )
+    .unwrap();
+    let out = unisph(&["check", path.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("periodic axes       x [0, 0.006] m, z [0, 0.004] m"),
+        "{stdout}"
+    );
+    // 6 x 4 x 4 fluid particles, 6 x 2 x 4 wall samples.
+    assert!(stdout.contains("dynamic particles   96"), "{stdout}");
+    assert!(stdout.contains("boundary particles  48"), "{stdout}");
+}
