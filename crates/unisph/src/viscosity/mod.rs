@@ -19,6 +19,14 @@ use crate::periodic::Periodic;
 use crate::pressure::SolveReport;
 use crate::Real;
 
+/// Each material's parameters for one method (`pick` returns them for that method's variant).
+pub(crate) fn per_material<T>(
+    methods: &[ViscosityMethod],
+    pick: impl Fn(&ViscosityMethod) -> Option<T>,
+) -> Vec<Option<T>> {
+    methods.iter().map(pick).collect()
+}
+
 /// The particles whose material `uses` a method, in particle order, into `members`, and each
 /// particle's index among them into `local` (`u32::MAX` for the others). False if there are none.
 pub(crate) fn collect_members(

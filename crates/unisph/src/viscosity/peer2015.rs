@@ -62,16 +62,6 @@ pub struct PeerSystem {
     cg: CgWorkspace,
 }
 
-fn settings(methods: &[ViscosityMethod]) -> Vec<Option<Peer2015>> {
-    methods
-        .iter()
-        .map(|m| match m {
-            ViscosityMethod::Peer2015(p) => Some(*p),
-            _ => None,
-        })
-        .collect()
-}
-
 /// Apply Peer 2015 to every material that uses it, for a step of `dt`: the filtered velocity
 /// change of their particles, (v_new − v)/Δt with v_new found from the step's starting velocity
 /// v, is added to their accelerations `p.a`.
@@ -87,7 +77,10 @@ pub fn solve<K: Kernel>(
     dt: Real,
     sys: &mut PeerSystem,
 ) -> Option<SolveReport> {
-    let by_material = settings(methods);
+    let by_material = super::per_material(methods, |m| match m {
+        ViscosityMethod::Peer2015(t) => Some(*t),
+        _ => None,
+    });
     if by_material.iter().all(Option::is_none) || dt <= 0.0 {
         return None;
     }

@@ -127,16 +127,6 @@ impl TakahashiSystem {
     }
 }
 
-fn settings(methods: &[ViscosityMethod]) -> Vec<Option<Takahashi2015>> {
-    methods
-        .iter()
-        .map(|m| match m {
-            ViscosityMethod::Takahashi2015(t) => Some(*t),
-            _ => None,
-        })
-        .collect()
-}
-
 /// Solve the implicit viscosity of every Takahashi 2015 material for a step of `dt`, replacing
 /// the accelerations `p.a` of their particles (through v* = v + Δt a) by (v_new − v)/Δt.
 #[allow(clippy::too_many_arguments)]
@@ -152,7 +142,10 @@ pub fn solve<K: Kernel>(
     dt: Real,
     sys: &mut TakahashiSystem,
 ) -> Option<SolveReport> {
-    let by_material = settings(methods);
+    let by_material = super::per_material(methods, |m| match m {
+        ViscosityMethod::Takahashi2015(t) => Some(*t),
+        _ => None,
+    });
     if by_material.iter().all(Option::is_none) || dt <= 0.0 {
         return None;
     }

@@ -178,17 +178,6 @@ impl Laplacian {
     }
 }
 
-/// The implicit-viscosity parameters of each material, if it has them.
-fn settings(methods: &[ViscosityMethod]) -> Vec<Option<Weiler2018>> {
-    methods
-        .iter()
-        .map(|m| match m {
-            ViscosityMethod::Weiler2018(w) => Some(*w),
-            _ => None,
-        })
-        .collect()
-}
-
 /// Solve the implicit viscosity of every Weiler 2018 material for a step of `dt`, replacing the
 /// accelerations `p.a` of their particles (explicit ones included, through v* = v + Δt a) by
 /// (v_new − v)/Δt. None if no material uses it.
@@ -205,7 +194,10 @@ pub fn solve<K: Kernel>(
     dt: Real,
     sys: &mut ViscositySystem,
 ) -> Option<SolveReport> {
-    let by_material = settings(methods);
+    let by_material = super::per_material(methods, |m| match m {
+        ViscosityMethod::Weiler2018(t) => Some(*t),
+        _ => None,
+    });
     if by_material.iter().all(Option::is_none) || dt <= 0.0 {
         return None;
     }
