@@ -78,6 +78,18 @@ def test_hydrostatic_column_from_python(method):
     assert np.max(np.abs(r[2:] - 1)) < 0.06, (method, r)
     s = sim.stats["density"]
     assert s["converged"] and s["error"] <= 1e-4
+    # The solver's own field: the density solve's pressure alone. Under DFSPH the pressure that
+    # acted adds the divergence solve's non-negative share to it; under IISPH they are the same.
+    assert "density_pressure" in sim.fields
+    q = sim.field("density_pressure")
+    assert q.shape == (n,) and q.dtype == np.float32
+    if method == "dfsph":
+        assert np.all(sim.pressure >= q - 1e-3 * np.abs(q).max())
+        assert np.mean(sim.pressure - q) > 0
+    else:
+        np.testing.assert_array_equal(sim.pressure, q)
+    with pytest.raises(ValueError, match="unknown field"):
+        sim.field("vorticity")
 
 
 def test_numpy_round_trip_uniform_translation():

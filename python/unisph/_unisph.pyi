@@ -105,9 +105,17 @@ class Simulation:
         """(n,) masses (kg)."""
     @property
     def stats(self) -> dict[str, Any]:
-        """The last step's solver statistics: "density", "divergence" and "elasticity" (None or a
-        dict of "iterations", "error", "converged"; the elastic solve's error is the CG's
-        |r|/|b|) and "compression" (realised mean compression)."""
+        """The last step's solver statistics: one key per solve any method reports ("density",
+        "divergence", "viscosity", "elasticity", ...: None, or a dict of "iterations", "error",
+        "converged"; a CG solve's error is its |r|/|b|), one int per count ("contacts") and
+        "compression" (realised mean compression)."""
+    @property
+    def fields(self) -> list[str]:
+        """Names of the per-particle fields this simulation can give: the particles' own
+        (velocity, density, pressure, material, id) and those of the scene's methods."""
+    def field(self, name: str) -> npt.NDArray[Any]:
+        """One field as a copy in creation order: (n, 3) for a vector, (n,) otherwise.
+        ValueError for an unknown name."""
 
     def write_frame(
         self,
@@ -116,5 +124,5 @@ class Simulation:
         attributes: Optional[Sequence[str]] = None,
     ) -> None:
         """Write one frame: "vtu" or "ply" (default from the extension), attributes from
-        velocity, density, pressure, material, id (default all). ValueError for an unknown
-        format or attribute, SimulationError if the file cannot be written."""
+        `fields` (default all). ValueError for an unknown format or attribute, SimulationError
+        if the file cannot be written."""

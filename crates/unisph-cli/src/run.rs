@@ -3,8 +3,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use unisph_io::{Attribute, Frame, PvdSeries};
-use unisph_scene::schema::{self, Format};
+use unisph_io::{Frame, PvdSeries};
+use unisph_scene::schema::Format;
 use unisph_scene::Built;
 
 use crate::{BAD_INPUT, SIM_FAILED};
@@ -88,22 +88,12 @@ fn frame_count(b: &Built) -> u64 {
     (b.config.end_time * b.config.frame_rate + 1e-9).floor() as u64
 }
 
-fn io_attribute(a: schema::Attribute) -> Attribute {
-    match a {
-        schema::Attribute::Velocity => Attribute::Velocity,
-        schema::Attribute::Density => Attribute::Density,
-        schema::Attribute::Pressure => Attribute::Pressure,
-        schema::Attribute::Material => Attribute::Material,
-        schema::Attribute::Id => Attribute::Id,
-    }
-}
-
 /// Writes frames in the formats a scene asked for.
 struct Writer {
     dir: PathBuf,
     name: String,
     formats: Vec<Format>,
-    attributes: Vec<Attribute>,
+    attributes: Vec<String>,
     pvd: Option<PvdSeries>,
 }
 
@@ -122,12 +112,7 @@ impl Writer {
             dir: dir.to_path_buf(),
             name,
             formats,
-            attributes: built
-                .config
-                .attributes
-                .iter()
-                .map(|&a| io_attribute(a))
-                .collect(),
+            attributes: built.config.attributes.clone(),
             pvd,
         })
     }
@@ -140,7 +125,8 @@ impl Writer {
     }
 
     fn write(&mut self, index: u64, world: &unisph::World) -> std::io::Result<()> {
-        let frame = Frame::from_particles(&world.particles, world.time, &self.attributes);
+        let frame = Frame::from_world(world, &self.attributes)
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
         for f in self.formats.clone() {
             let rel = format!("{}/{}_{index:06}.{}", Self::sub(f), self.name, Self::sub(f));
             let path = self.dir.join(&rel);
@@ -242,8 +228,8 @@ pub fn run(opts: &Options) -> ExitCode {
     let mut frame = 0u64;
     let mut last_report = (Instant::now(), 0u64);
     let mut rate = 0.0;
-    let mut stats = unisph::pressure::RunStats::default();
-    let mut log = match step_log(opts) {
+    let mut stats = world.run_stats();
+    let mut log = match step_log(opts, world) {
         Ok(l) => l,
         Err(code) => return code,
     };
@@ -314,63 +300,57 @@ pub fn run(opts: &Options) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-/// Iterations and error of the last step's solves, for the progress bar.
-fn solver_status(s: &unisph::pressure::StepStats) -> String {
+/// Iterations (and the density error) of the last step's solves, for the progress bar.
+fn solver_status(s: &unisph::report::StepStats) -> String {
+    use unisph::report::ErrorKind;
     let mut out = String::new();
-    if let Some(d) = &s.divergence {
-        out += &format!(", div {} it", d.iterations);
-    }
-    if let Some(d) = &s.density {
-        out += &format!(", ρ {} it, err {:.3} %", d.iterations, 100.0 * d.error);
-    }
-    if let Some(e) = &s.elasticity {
-        out += &format!(", elastic CG {} it", e.iterations);
-    }
-    if let Some(v) = &s.viscosity {
-        out += &format!(", viscous CG {} it", v.iterations);
+    for (spec, r) in &s.solves {
+        out += &format!(", {} {} it", spec.short, r.iterations);
+        if spec.error == ErrorKind::Compression {
+            out += &format!(", err {:.3} %", 100.0 * r.error);
+        }
     }
     out
 }
 
-/// `--log-steps FILE`: one CSV line per step.
-fn step_log(opts: &Options) -> Result<Option<std::io::BufWriter<std::fs::File>>, ExitCode> {
+/// `--log-steps FILE`: one CSV line per step, a pair of columns per solve the world reports and
+/// one per count.
+fn step_log(
+    opts: &Options,
+    world: &unisph::World,
+) -> Result<Option<std::io::BufWriter<std::fs::File>>, ExitCode> {
     use std::io::Write;
     let Some(path) = opts.log_steps.as_ref() else {
         return Ok(None);
     };
     let bad = |e: std::io::Error| fail(BAD_INPUT, format!("--log-steps {}: {e}", path.display()));
     let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(bad)?);
-    writeln!(
-        f,
-        "step,time,dt,limit,v_max,density_iterations,density_error,divergence_iterations,\
-         divergence_error,elasticity_iterations,elasticity_residual,viscosity_iterations,\
-         viscosity_residual,contacts"
-    )
-    .map_err(bad)?;
+    let mut header = String::from("step,time,dt,limit,v_max");
+    for r in world.reports() {
+        header += &format!(",{}_iterations,{}", r.key, r.error_column());
+    }
+    for c in world.counts() {
+        header += &format!(",{}", c.key);
+    }
+    writeln!(f, "{header}").map_err(bad)?;
     Ok(Some(f))
 }
 
 fn log_step(f: &mut std::io::BufWriter<std::fs::File>, w: &unisph::World) {
     use std::io::Write;
-    let (di, de) = w
-        .stats
-        .density
-        .map_or((0, 0.0), |r| (r.iterations, r.error));
-    let (vi, ve) = w
-        .stats
-        .divergence
-        .map_or((0, 0.0), |r| (r.iterations, r.error));
-    let (ei, ee) = w
-        .stats
-        .elasticity
-        .map_or((0, 0.0), |r| (r.iterations, r.error));
-    let (ci, ce) = w
-        .stats
-        .viscosity
-        .map_or((0, 0.0), |r| (r.iterations, r.error));
-    let _ = writeln!(
-        f,
-        "{},{:.6},{:.4e},{},{:.4e},{di},{de:.4e},{vi},{ve:.4e},{ei},{ee:.4e},{ci},{ce:.4e},{}",
-        w.steps, w.time, w.last_dt, w.last_limit_reason, w.last_v_max, w.stats.contacts
+    let mut line = format!(
+        "{},{:.6},{:.4e},{},{:.4e}",
+        w.steps, w.time, w.last_dt, w.last_limit_reason, w.last_v_max
     );
+    for r in w.reports() {
+        let (i, e) = w
+            .stats
+            .solve(r.key)
+            .map_or((0, 0.0), |s| (s.iterations, s.error));
+        line += &format!(",{i},{e:.4e}");
+    }
+    for c in w.counts() {
+        line += &format!(",{}", w.stats.counted(c.key));
+    }
+    let _ = writeln!(f, "{line}");
 }

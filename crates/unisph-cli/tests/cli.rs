@@ -188,6 +188,17 @@ fn malformed_scenes_are_refused_with_their_path() {
             vec!["output.attributes[1]", "unknown variant `vorticity`"],
         ),
         (
+            "method_field_without_its_method",
+            variant(
+                r#""objects""#,
+                r#""output": { "attributes": ["velocity", "density_pressure"] }, "objects""#,
+            ),
+            vec![
+                "output.attributes[1]",
+                "`density_pressure` is written by the pressure solver",
+            ],
+        ),
+        (
             "periodic_not_whole_spacings",
             variant(
                 r#""pressure": { "method": "wcsph" } }"#,

@@ -1,90 +1,82 @@
-use unisph::particles::Particles;
-use unisph::{Real, Vec3};
+use unisph::field::{FieldKind, FieldValues};
+use unisph::{Real, Vec3, World};
 
-/// A per-particle attribute that frames can carry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Attribute {
-    Velocity,
-    Density,
-    Pressure,
-    Material,
-    Id,
-}
-
-impl Attribute {
-    /// Every attribute, in the order exports list them.
-    pub const ALL: [Attribute; 5] = [
-        Attribute::Velocity,
-        Attribute::Density,
-        Attribute::Pressure,
-        Attribute::Material,
-        Attribute::Id,
-    ];
-
-    /// The attribute called `name` (as in scene files and exports).
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|a| a.name() == name)
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Attribute::Velocity => "velocity",
-            Attribute::Density => "density",
-            Attribute::Pressure => "pressure",
-            Attribute::Material => "material",
-            Attribute::Id => "id",
-        }
-    }
-}
-
-/// Values of one attribute for every particle.
+/// One column of a frame: a field's name, the prefix of its PLY components and its values.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Column {
-    Vector(Vec<Vec3>),
-    Scalar(Vec<Real>),
-    Int(Vec<i32>),
+pub struct Column {
+    pub name: &'static str,
+    pub ply_prefix: &'static str,
+    pub values: FieldValues,
 }
 
-/// One frame: positions and the chosen attributes, particles in creation order (so point `k` is
-/// the same particle in every frame).
+/// One frame: positions and the chosen fields, particles in creation order (so point `k` is the
+/// same particle in every frame).
 #[derive(Debug, Clone)]
 pub struct Frame {
     pub time: f64,
     pub positions: Vec<Vec3>,
-    pub columns: Vec<(Attribute, Column)>,
+    pub columns: Vec<Column>,
+}
+
+/// A field the world does not have.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown field `{name}`, expected some of {known}")]
+pub struct UnknownField {
+    pub name: String,
+    /// The fields the world has, quoted and comma-separated.
+    pub known: String,
 }
 
 impl Frame {
-    pub fn from_particles(p: &Particles, time: f64, attributes: &[Attribute]) -> Self {
-        let order = p.index_of_id();
-        let gather =
-            |f: &dyn Fn(usize) -> Vec3| order.iter().map(|&i| f(i as usize)).collect::<Vec<_>>();
-        let scalars = |s: &[Real]| order.iter().map(|&i| s[i as usize]).collect::<Vec<_>>();
-        let columns = attributes
+    /// The world's particles with the fields `names` (as `World::fields` lists them).
+    pub fn from_world(world: &World, names: &[impl AsRef<str>]) -> Result<Self, UnknownField> {
+        let order = world.particles.index_of_id();
+        let fields = world.fields();
+        let columns = names
             .iter()
-            .map(|&a| {
-                let c = match a {
-                    Attribute::Velocity => Column::Vector(gather(&|i| p.v[i])),
-                    Attribute::Density => Column::Scalar(scalars(&p.density)),
-                    Attribute::Pressure => Column::Scalar(scalars(&p.pressure)),
-                    Attribute::Material => Column::Int(
-                        order
+            .map(|name| {
+                let name = name.as_ref();
+                let spec = fields.iter().find(|f| f.name == name);
+                let values = spec.and_then(|_| world.field(name));
+                match (spec, values) {
+                    (Some(spec), Some(values)) => Ok(Column {
+                        name: spec.name,
+                        ply_prefix: match (spec.kind, spec.ply_prefix) {
+                            (FieldKind::Vector, "") => spec.name,
+                            (_, prefix) => prefix,
+                        },
+                        values: values.gathered(&order),
+                    }),
+                    _ => Err(UnknownField {
+                        name: name.to_string(),
+                        known: fields
                             .iter()
-                            .map(|&i| p.material[i as usize] as i32)
-                            .collect(),
-                    ),
-                    Attribute::Id => {
-                        Column::Int(order.iter().map(|&i| p.id[i as usize] as i32).collect())
-                    }
-                };
-                (a, c)
+                            .map(|f| format!("`{}`", f.name))
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    }),
+                }
             })
-            .collect();
-        Frame {
-            time,
-            positions: gather(&|i| p.x[i]),
+            .collect::<Result<_, _>>()?;
+        Ok(Frame {
+            time: world.time,
+            positions: order
+                .iter()
+                .map(|&i| world.particles.x[i as usize])
+                .collect(),
             columns,
-        }
+        })
+    }
+
+    /// Every field the world has.
+    pub fn all_fields(world: &World) -> Self {
+        let names: Vec<&str> = world.fields().iter().map(|f| f.name).collect();
+        // Every name comes from the world's own list.
+        Self::from_world(world, &names).unwrap_or(Frame {
+            time: world.time,
+            positions: Vec::new(),
+            columns: Vec::new(),
+        })
     }
 
     pub fn len(&self) -> usize {

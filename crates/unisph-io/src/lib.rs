@@ -7,7 +7,7 @@ mod ply;
 mod pvd;
 mod vtu;
 
-pub use frame::{Attribute, Frame};
+pub use frame::{Column, Frame, UnknownField};
 pub use ply::write_ply;
 pub use pvd::PvdSeries;
 pub use vtu::write_vtu;

@@ -1,9 +1,11 @@
 //! Binary little-endian PLY: one `vertex` element with x, y, z and the chosen attributes
-//! (velocity as vx, vy, vz).
+//! (a vector as three, velocity as vx, vy, vz).
 
 use std::path::Path;
 
-use crate::frame::{push_real, real_is_f64, Column, Frame};
+use unisph::field::FieldValues;
+
+use crate::frame::{push_real, real_is_f64, Frame};
 use crate::write_atomic;
 
 pub fn encode_ply(frame: &Frame) -> Vec<u8> {
@@ -16,15 +18,15 @@ pub fn encode_ply(frame: &Frame) -> Vec<u8> {
     for a in ["x", "y", "z"] {
         header += &format!("property {float} {a}\n");
     }
-    for (attr, col) in &frame.columns {
-        match col {
-            Column::Vector(_) => {
+    for col in &frame.columns {
+        match col.values {
+            FieldValues::Vector(_) => {
                 for c in ["x", "y", "z"] {
-                    header += &format!("property {float} {}{c}\n", &attr.name()[..1]);
+                    header += &format!("property {float} {}{c}\n", col.ply_prefix);
                 }
             }
-            Column::Scalar(_) => header += &format!("property {float} {}\n", attr.name()),
-            Column::Int(_) => header += &format!("property int {}\n", attr.name()),
+            FieldValues::Scalar(_) => header += &format!("property {float} {}\n", col.name),
+            FieldValues::Integer(_) => header += &format!("property int {}\n", col.name),
         }
     }
     header += "end_header\n";
@@ -34,15 +36,15 @@ pub fn encode_ply(frame: &Frame) -> Vec<u8> {
         push_real(&mut out, p.x);
         push_real(&mut out, p.y);
         push_real(&mut out, p.z);
-        for (_, col) in &frame.columns {
-            match col {
-                Column::Vector(v) => {
+        for col in &frame.columns {
+            match &col.values {
+                FieldValues::Vector(v) => {
                     push_real(&mut out, v[i].x);
                     push_real(&mut out, v[i].y);
                     push_real(&mut out, v[i].z);
                 }
-                Column::Scalar(s) => push_real(&mut out, s[i]),
-                Column::Int(s) => out.extend_from_slice(&s[i].to_le_bytes()),
+                FieldValues::Scalar(s) => push_real(&mut out, s[i]),
+                FieldValues::Integer(s) => out.extend_from_slice(&s[i].to_le_bytes()),
             }
         }
     }

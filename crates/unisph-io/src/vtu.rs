@@ -4,7 +4,9 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::frame::{push_real, real_is_f64, Column, Frame};
+use unisph::field::FieldValues;
+
+use crate::frame::{push_real, real_is_f64, Frame};
 use crate::write_atomic;
 
 /// Encode a frame as VTU bytes.
@@ -26,24 +28,24 @@ pub fn encode_vtu(frame: &Frame) -> Vec<u8> {
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{}</DataArray>\n    </FieldData>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n      <PointData>\n",
         frame.time
     );
-    for (attr, col) in &frame.columns {
+    for col in &frame.columns {
         let mut b = Vec::new();
-        match col {
-            Column::Vector(v) => {
+        match &col.values {
+            FieldValues::Vector(v) => {
                 for p in v {
                     push_real(&mut b, p.x);
                     push_real(&mut b, p.y);
                     push_real(&mut b, p.z);
                 }
-                array(&mut xml, float, attr.name(), 3, b);
+                array(&mut xml, float, col.name, 3, b);
             }
-            Column::Scalar(s) => {
+            FieldValues::Scalar(s) => {
                 s.iter().for_each(|&x| push_real(&mut b, x));
-                array(&mut xml, float, attr.name(), 1, b);
+                array(&mut xml, float, col.name, 1, b);
             }
-            Column::Int(s) => {
+            FieldValues::Integer(s) => {
                 s.iter().for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
-                array(&mut xml, "Int32", attr.name(), 1, b);
+                array(&mut xml, "Int32", col.name, 1, b);
             }
         }
     }

@@ -12,9 +12,9 @@ use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use unisph::pressure::SolveReport;
+use unisph::report::SolveReport;
 use unisph::{Real, Vec3, World};
-use unisph_io::{Attribute, Frame};
+use unisph_io::Frame;
 use unisph_scene::{schema, Built};
 
 create_exception!(
@@ -485,28 +485,56 @@ impl Simulation {
         PyArray1::from_vec(py, self.by_id(&self.world().particles.mass))
     }
 
-    /// The last step's solver statistics: {"density": {...} or None, "divergence": {...} or None,
-    /// "elasticity": {...} or None, "viscosity": {...} or None (the implicit viscosity solve),
-    /// "compression": float, "contacts": int (pairs of different
-    /// bodies the contact guard held apart)}. A solve reports "iterations", "error"
+    /// The last step's solver statistics: one entry per solve any method reports ("density",
+    /// "divergence", "viscosity", "elasticity", ...: {...}, or None when this scene or this step
+    /// has no such solve), one int per count ("contacts": pairs of different bodies the contact
+    /// guard held apart), and "compression": float. A solve reports "iterations", "error"
     /// (mean compression as a fraction of rest density; per second for the divergence solve;
     /// the CG's ‖r‖/‖b‖ for the elastic and viscous solves) and "converged".
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = &self.world().stats;
         let d = PyDict::new(py);
-        d.set_item("density", report_dict(py, &s.density)?)?;
-        d.set_item("divergence", report_dict(py, &s.divergence)?)?;
-        d.set_item("elasticity", report_dict(py, &s.elasticity)?)?;
-        d.set_item("viscosity", report_dict(py, &s.viscosity)?)?;
+        for spec in unisph::methods::reports() {
+            d.set_item(spec.key, report_dict(py, &s.solve(spec.key))?)?;
+        }
+        for spec in unisph::methods::COUNTS {
+            d.set_item(spec.key, s.counted(spec.key))?;
+        }
         d.set_item("compression", s.compression)?;
-        d.set_item("contacts", s.contacts)?;
         Ok(d)
     }
 
+    /// The names of the per-particle fields this simulation can give (`field`, `write_frame`):
+    /// the particles' own and those of the scene's methods.
+    #[getter]
+    fn fields(&self) -> Vec<&'static str> {
+        self.world().fields().iter().map(|f| f.name).collect()
+    }
+
+    /// The values of field `name` as a numpy copy in creation order: shape (n, 3) for a vector,
+    /// (n,) otherwise. Raises ValueError naming the fields there are for an unknown name.
+    fn field<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+        use unisph::field::FieldValues;
+        let w = self.world();
+        let known = w.fields().iter().any(|f| f.name == name);
+        let values = known.then(|| w.field(name)).flatten().ok_or_else(|| {
+            let names: Vec<&str> = w.fields().iter().map(|f| f.name).collect();
+            PyValueError::new_err(format!(
+                "name: unknown field {name:?}; expected one of {}",
+                names.join(", ")
+            ))
+        })?;
+        Ok(match values {
+            FieldValues::Vector(v) => self.vectors(py, &v).into_any(),
+            FieldValues::Scalar(v) => PyArray1::from_vec(py, self.by_id(&v)).into_any(),
+            FieldValues::Integer(v) => PyArray1::from_vec(py, self.by_id(&v)).into_any(),
+        })
+    }
+
     /// Write the current state as one frame: `format` "vtu" or "ply" (default: from the file
-    /// extension), with `attributes` from "velocity", "density", "pressure", "material", "id"
-    /// (default: all). The file is replaced atomically. Raises ValueError for an unknown format or
+    /// extension), with `attributes` from `fields` ("velocity", "density", "pressure",
+    /// "material", "id" and the methods'; default: all). The file is replaced atomically. Raises ValueError for an unknown format or
     /// attribute, SimulationError if the file cannot be written.
     #[pyo3(signature = (path, format=None, attributes=None))]
     fn write_frame(
@@ -524,21 +552,17 @@ impl Simulation {
                 ))
             })?,
         };
-        let attrs = match attributes {
-            None => Attribute::ALL.to_vec(),
-            Some(names) => names
-                .iter()
-                .map(|n| {
-                    Attribute::from_name(n).ok_or_else(|| {
-                        PyValueError::new_err(format!(
-                            "attributes: unknown attribute {n:?}; expected some of velocity, density, pressure, material, id"
-                        ))
-                    })
-                })
-                .collect::<PyResult<_>>()?,
-        };
         let w = self.world();
-        let frame = Frame::from_particles(&w.particles, w.time, &attrs);
+        let frame = match attributes {
+            None => Frame::all_fields(w),
+            Some(names) => Frame::from_world(w, &names).map_err(|e| {
+                PyValueError::new_err(format!(
+                    "attributes: unknown attribute {:?}; expected some of {}",
+                    e.name,
+                    e.known.replace('`', "")
+                ))
+            })?,
+        };
         let written = match format.as_str() {
             "vtu" => unisph_io::write_vtu(&path, &frame),
             "ply" => unisph_io::write_ply(&path, &frame),

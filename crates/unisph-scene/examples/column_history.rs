@@ -47,20 +47,24 @@ fn main() {
     while w.time < t_end - 1e-9 {
         w.step((t_next - w.time) as Real)
             .unwrap_or_else(|e| panic!("{e}"));
-        iterations += w.stats.density.map_or(0, |r| r.iterations as u64);
+        iterations += w.stats.solve("density").map_or(0, |r| r.iterations as u64);
         steps += 1;
         if w.time < t_next - 1e-9 {
             continue;
         }
         t_next += 0.01;
         let p = &w.particles;
+        let solo = match w.field("density_pressure") {
+            Some(unisph::field::FieldValues::Scalar(v)) => v,
+            _ => p.pressure.clone(),
+        };
         let mut by_height: Vec<usize> = (0..p.len()).collect();
         by_height.sort_by(|&a, &b| p.x[b].y.total_cmp(&p.x[a].y));
         for (rank, &i) in by_height.iter().take(LAYERS * per_layer).enumerate() {
             let x = p.x[i];
             let expected = g * p.mass[i] * (rank as Real + 0.5) / area;
             let ratio = p.pressure[i] / expected;
-            let density_solve = p.density_warm_start[i] / expected;
+            let density_solve = solo[i] / expected;
             let (dx, dz) = ((x.x - half).abs(), (x.z - half).abs());
             let regions = [
                 dx < half - 0.04 && dz < half - 0.04,

@@ -27,7 +27,7 @@ fn main() {
                 .enumerate()
                 .map(|(i, v)| (i, v.length()))
                 .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-        let s = w.stats;
+        let s = &w.stats;
         let ke: f64 = (0..p.len())
             .map(|i| 0.5 * (p.mass[i] * p.v[i].length_squared()) as f64)
             .sum();
@@ -40,9 +40,9 @@ fn main() {
             p.x[i],
             p.density[i],
             p.pressure[i],
-            s.density.map(|r| r.iterations),
-            s.density.map_or(0.0, |r| r.error),
-            s.divergence.map(|r| r.iterations),
+            s.solve("density").map(|r| r.iterations),
+            s.solve("density").map_or(0.0, |r| r.error),
+            s.solve("divergence").map(|r| r.iterations),
         );
     }
 }

@@ -4,6 +4,7 @@
 //! Every field is in SI units, stated in the schema. Unknown keys are errors: a typo is never
 //! silently ignored.
 
+mod blocks;
 mod build;
 mod error;
 pub mod obj;

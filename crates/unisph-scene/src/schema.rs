@@ -4,12 +4,17 @@
 //! are picked by name. They are read in two stages, first as JSON values and then by their tag, so
 //! that an error deep inside one still names its full JSON path.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 
-use schemars::JsonSchema;
+use schemars::{JsonSchema, Schema, SchemaGenerator};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
-use serde_json::Value;
+use serde_json::{json, Value};
+
+use unisph::methods;
+use unisph::params::{Args, Kind, MethodSpec, Param};
+use unisph::stage::{MaterialMethod, SlotSpec};
 
 use crate::error::{join, SceneError};
 
@@ -20,7 +25,8 @@ pub struct Scene {
     /// Solver settings.
     pub simulation: Simulation,
     /// Materials by name; objects refer to them.
-    pub materials: BTreeMap<String, Material>,
+    #[schemars(with = "BTreeMap<String, MaterialSchema>")]
+    pub materials: BTreeMap<String, Value>,
     /// Fluid blocks, containers and walls.
     #[schemars(with = "Vec<Object>")]
     pub objects: Vec<Value>,
@@ -53,7 +59,7 @@ pub struct Simulation {
     #[serde(default)]
     pub time_step: TimeStep,
     /// Pressure solver, picked by `method`.
-    #[schemars(with = "Pressure")]
+    #[schemars(with = "PressureSchema")]
     pub pressure: Value,
     /// Steps between Z-order reorders of the particle arrays, for memory coherence (0 = never).
     #[serde(default = "default_reorder")]
@@ -164,26 +170,6 @@ impl Default for TimeStep {
     }
 }
 
-/// A material.
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct Material {
-    /// Rest density ρ₀ (kg/m³).
-    pub density: f64,
-    /// Viscosity model, picked by `method`. Default none.
-    #[serde(default)]
-    #[schemars(with = "Option<Viscosity>")]
-    pub viscosity: Option<Value>,
-    /// XSPH velocity smoothing coefficient (dimensionless, 0 = off; 0.01–0.05 typical).
-    #[serde(default)]
-    pub xsph: f64,
-    /// Makes the material an elastic solid, picked by `method`; its particles come from
-    /// `elastic_block` and `elastic_mesh` objects. Default none (a fluid).
-    #[serde(default)]
-    #[schemars(with = "Option<Elasticity>")]
-    pub elasticity: Option<Value>,
-}
-
 /// Output per frame.
 #[derive(Deserialize, JsonSchema, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -192,9 +178,11 @@ pub struct Output {
     /// `ply` (binary little-endian, for Blender and Houdini).
     #[serde(default = "default_formats")]
     pub formats: Vec<Format>,
-    /// Per-particle attributes written beside the positions.
+    /// Per-particle attributes written beside the positions: the particles' own fields and
+    /// those of the scene's methods.
     #[serde(default = "default_attributes")]
-    pub attributes: Vec<Attribute>,
+    #[schemars(with = "Vec<AttributeSchema>")]
+    pub attributes: Vec<String>,
 }
 
 impl Default for Output {
@@ -209,13 +197,10 @@ impl Default for Output {
 fn default_formats() -> Vec<Format> {
     vec![Format::Vtu]
 }
-fn default_attributes() -> Vec<Attribute> {
-    vec![
-        Attribute::Velocity,
-        Attribute::Density,
-        Attribute::Pressure,
-        Attribute::Material,
-    ]
+fn default_attributes() -> Vec<String> {
+    ["velocity", "density", "pressure", "material"]
+        .map(String::from)
+        .to_vec()
 }
 
 #[derive(Deserialize, JsonSchema, Debug, Clone, Copy, PartialEq, Eq)]
@@ -223,21 +208,6 @@ fn default_attributes() -> Vec<Attribute> {
 pub enum Format {
     Vtu,
     Ply,
-}
-
-#[derive(Deserialize, JsonSchema, Debug, Clone, Copy, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum Attribute {
-    /// Velocity (m/s), 3 components.
-    Velocity,
-    /// Density (kg/m³).
-    Density,
-    /// Pressure (Pa).
-    Pressure,
-    /// Material index (the materials' order in the scene, sorted by name).
-    Material,
-    /// Particle id: its index at creation, stable across frames.
-    Id,
 }
 
 /// Declares an enum picked by a tag field, with its schema and a path-keeping parser.
@@ -272,283 +242,6 @@ macro_rules! tagged {
             }
         }
     };
-}
-
-tagged!(
-    /// Pressure solver.
-    Pressure, "method", {
-        /// Weakly compressible SPH (Becker & Teschner 2007), Tait equation of state.
-        "wcsph" => Wcsph(WcsphSpec),
-        /// Divergence-free SPH (Bender & Koschier 2015/2017): a divergence-free and a
-        /// constant-density solve per step.
-        "dfsph" => Dfsph(DfsphSpec),
-        /// Implicit incompressible SPH (Ihmsen et al. 2014), relaxed Jacobi.
-        "iisph" => Iisph(IisphSpec),
-    }
-);
-
-/// DFSPH parameters.
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct DfsphSpec {
-    /// Largest mean compression after the density solve, in percent of the rest density
-    /// (SPlisHSPlasH `maxError`). Every material must meet it.
-    #[serde(default = "default_density_error")]
-    pub max_density_error: f64,
-    /// Largest mean compression rate after the divergence solve, in percent of the rest density
-    /// per second. 100 %/s equals SPlisHSPlasH's default `maxErrorV` = 0.1 % per step at Δt = 1 ms.
-    #[serde(default = "default_divergence_error")]
-    pub max_divergence_error: f64,
-    /// Fewest Jacobi iterations of the density solve.
-    #[serde(default = "default_min_iterations")]
-    pub min_iterations: u32,
-    /// Most Jacobi iterations of the density solve.
-    #[serde(default = "default_max_iterations")]
-    pub max_iterations: u32,
-    /// Fewest iterations of the divergence solve.
-    #[serde(default = "default_divergence_min_iterations")]
-    pub divergence_min_iterations: u32,
-    /// Most iterations of the divergence solve.
-    #[serde(default = "default_max_iterations")]
-    pub divergence_max_iterations: u32,
-    /// Run the divergence-free solve.
-    #[serde(default = "yes")]
-    pub divergence_solve: bool,
-    /// Start each solve from the last step's solution.
-    #[serde(default = "yes")]
-    pub warm_start: bool,
-    /// Relaxation ω of the one-sided Jacobi update, in (0, 1.5]. 1 as in SPlisHSPlasH; above 1
-    /// converges in fewer iterations but leaves the fluid slightly over-pressured (livelier).
-    #[serde(default = "one")]
-    pub omega: f64,
-}
-
-fn one() -> f64 {
-    1.0
-}
-
-/// IISPH parameters.
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct IisphSpec {
-    /// Largest mean compression, in percent of the rest density. Every material must meet it.
-    #[serde(default = "default_density_error")]
-    pub max_density_error: f64,
-    /// Fewest relaxed-Jacobi iterations.
-    #[serde(default = "default_min_iterations")]
-    pub min_iterations: u32,
-    /// Most relaxed-Jacobi iterations.
-    #[serde(default = "default_max_iterations")]
-    pub max_iterations: u32,
-    /// Relaxation ω of the Jacobi update, in (0, 1] (0.5 in the paper).
-    #[serde(default = "default_omega")]
-    pub omega: f64,
-    /// Start from half of the last step's pressure, as in the paper.
-    #[serde(default = "yes")]
-    pub warm_start: bool,
-}
-
-fn default_density_error() -> f64 {
-    0.01
-}
-fn default_divergence_error() -> f64 {
-    100.0
-}
-fn default_min_iterations() -> u32 {
-    2
-}
-fn default_divergence_min_iterations() -> u32 {
-    1
-}
-fn default_max_iterations() -> u32 {
-    100
-}
-fn default_omega() -> f64 {
-    0.5
-}
-fn yes() -> bool {
-    true
-}
-
-/// WCSPH parameters.
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct WcsphSpec {
-    /// Numerical speed of sound c_s (m/s). Default 10 × (√(2 |g| H) + max initial speed), H the
-    /// fluid's initial height along gravity, which keeps density errors near 1 %.
-    #[serde(default)]
-    pub speed_of_sound: Option<f64>,
-    /// Tait exponent γ (dimensionless).
-    #[serde(default = "default_exponent")]
-    pub exponent: f64,
-}
-
-fn default_exponent() -> f64 {
-    7.0
-}
-
-tagged!(
-    /// Viscosity model.
-    Viscosity, "method", {
-        /// No explicit viscosity.
-        "none" => None(NoParams),
-        /// Morris-type Laplacian (SPlisHSPlasH "standard"), momentum-conserving.
-        "standard" => Standard(StandardSpec),
-        /// Müller et al. 2003 viscosity-kernel Laplacian.
-        "muller2003" => Muller2003(Muller2003Spec),
-        /// Weiler et al. 2018: the standard Laplacian solved implicitly (CG, block Jacobi); for
-        /// high viscosity, with no time-step limit of its own.
-        "weiler2018" => Weiler2018(Weiler2018Spec),
-        /// Takahashi et al. 2015: the viscous stress of the velocity gradient solved implicitly
-        /// (CG, two neighbour passes per product); no time-step limit of its own.
-        "takahashi2015" => Takahashi2015(Takahashi2015Spec),
-        /// Peer et al. 2015: removes a fraction of the shear per step (CG); not a Newtonian
-        /// viscosity, and its parameter is dimensionless.
-        "peer2015" => Peer2015(Peer2015Spec),
-    }
-);
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct Peer2015Spec {
-    /// ξ, the fraction of the shear removed per step (dimensionless, in [0, 1]; 1 = as viscous
-    /// as the method goes). The method has no viscosity coefficient: ξ is not a viscosity in
-    /// Pa·s, and its effect depends on the step size.
-    pub shear_reduction: f64,
-    /// CG stops when the residual is below this fraction of the right-hand side
-    /// (dimensionless, in (0, 1)).
-    #[serde(default = "default_viscosity_tolerance")]
-    pub tolerance: f64,
-    /// Most CG iterations per step.
-    #[serde(default = "default_max_iterations")]
-    pub max_iterations: u32,
-}
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct Takahashi2015Spec {
-    /// Dynamic viscosity μ (Pa·s), ≥ 0.
-    pub dynamic_viscosity: f64,
-    /// Walls hold the fluid at their surface velocity (no slip); false = free slip.
-    #[serde(default = "default_true")]
-    pub no_slip: bool,
-    /// CG stops when the residual is below this fraction of the right-hand side M v*
-    /// (dimensionless, in (0, 1)).
-    #[serde(default = "default_viscosity_tolerance")]
-    pub tolerance: f64,
-    /// Most CG iterations per step.
-    #[serde(default = "default_max_iterations")]
-    pub max_iterations: u32,
-}
-
-fn default_true() -> bool {
-    true
-}
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct Weiler2018Spec {
-    /// Dynamic viscosity μ (Pa·s), ≥ 0; water 1e-3, honey 2–10, pitch ≫ 1e3.
-    pub dynamic_viscosity: f64,
-    /// Dynamic viscosity against walls μ_b (Pa·s), ≥ 0; 0 = free slip.
-    #[serde(default)]
-    pub boundary_viscosity: f64,
-    /// CG stops when the residual is below this fraction of the right-hand side M v*
-    /// (dimensionless, in (0, 1)).
-    #[serde(default = "default_viscosity_tolerance")]
-    pub tolerance: f64,
-    /// Most CG iterations per step.
-    #[serde(default = "default_max_iterations")]
-    pub max_iterations: u32,
-}
-
-fn default_viscosity_tolerance() -> f64 {
-    1e-3
-}
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct NoParams {}
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct StandardSpec {
-    /// Dynamic viscosity μ (Pa·s), ≥ 0; water 1e-3. (Every viscosity in a scene is dynamic;
-    /// the kinematic ν = μ/ρ₀ is derived.)
-    pub dynamic_viscosity: f64,
-    /// Dynamic viscosity against walls μ_b (Pa·s), ≥ 0; 0 = free slip.
-    #[serde(default)]
-    pub boundary_viscosity: f64,
-}
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct Muller2003Spec {
-    /// Dynamic viscosity μ (Pa·s), ≥ 0.
-    pub dynamic_viscosity: f64,
-}
-
-tagged!(
-    /// Elasticity model of a solid material.
-    Elasticity, "method", {
-        /// Peer, Gissler, Band & Teschner 2018: implicit corotated linear elasticity, solved by CG each
-        /// step; stable at the pressure solver's time step.
-        "peer2018" => Peer2018(Peer2018Spec),
-        /// Solenthaler et al. 2007: explicit Green–St-Venant elasticity; limits the time step to
-        /// cfl · d / c_p (c_p the P-wave speed). The baseline.
-        "solenthaler2007" => Solenthaler2007(Solenthaler2007Spec),
-    }
-);
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct Peer2018Spec {
-    /// Young's modulus E (Pa), > 0. Rubber 1e5–1e7.
-    pub youngs_modulus: f64,
-    /// Poisson ratio ν (dimensionless), in (−1, 0.5). The pressure solve keeps the volume, so
-    /// values near 0.5 are not needed for incompressible solids.
-    #[serde(default = "default_poisson")]
-    pub poisson_ratio: f64,
-    /// Zero-energy-mode (hourglass) stiffness α (dimensionless, Ganzenmüller 2015 without his
-    /// factor ½, as in SPlisHSPlasH), ≥ 0; 0 = off.
-    #[serde(default = "default_alpha")]
-    pub zero_energy_stiffness: f64,
-    /// CG stops when the residual is below this fraction of the right-hand side (dimensionless).
-    #[serde(default = "default_cg_tolerance")]
-    pub tolerance: f64,
-    /// Most CG iterations per step.
-    #[serde(default = "default_max_iterations")]
-    pub max_iterations: u32,
-    /// Precondition the CG with its 3×3 diagonal blocks (block Jacobi).
-    #[serde(default = "yes")]
-    pub preconditioner: bool,
-    /// Extract per-particle rotations (the corotated formulation). Off, the model is plain
-    /// linear elasticity, which deforms under rotation: for demonstrations only.
-    #[serde(default = "yes")]
-    pub rotation_extraction: bool,
-}
-
-#[derive(Deserialize, JsonSchema, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-pub struct Solenthaler2007Spec {
-    /// Young's modulus E (Pa), > 0.
-    pub youngs_modulus: f64,
-    /// Poisson ratio ν (dimensionless), in (−1, 0.5).
-    #[serde(default = "default_poisson")]
-    pub poisson_ratio: f64,
-    /// Zero-energy-mode (hourglass) stiffness α (dimensionless), ≥ 0; 0 = off.
-    #[serde(default)]
-    pub zero_energy_stiffness: f64,
-}
-
-fn default_poisson() -> f64 {
-    0.3
-}
-fn default_alpha() -> f64 {
-    0.1
-}
-fn default_cg_tolerance() -> f64 {
-    1e-4
 }
 
 tagged!(
@@ -725,10 +418,218 @@ pub(crate) fn kind(v: &Value) -> String {
     }
 }
 
-fn quoted(names: &[&str]) -> String {
-    names
-        .iter()
-        .map(|n| format!("`{n}`"))
-        .collect::<Vec<_>>()
-        .join(", ")
+use crate::blocks::quoted;
+
+/// A material as a scene gives it: its rest density, XSPH coefficient and the methods of its
+/// slots with their checked parameters.
+pub struct MaterialBlock {
+    pub density: f64,
+    pub xsph: f64,
+    pub methods: Vec<(&'static dyn MaterialMethod, Args)>,
+}
+
+/// The keys of a material that are not slots.
+const MATERIAL_KEYS: [&str; 2] = ["density", "xsph"];
+
+/// Read the material at `path`: `density`, `xsph` and one method block per slot it names.
+pub fn material(v: &Value, path: &str) -> Result<MaterialBlock, SceneError> {
+    let Some(obj) = v.as_object() else {
+        return Err(SceneError::at(
+            path,
+            format!("invalid type: {}, expected a material object", kind(v)),
+        ));
+    };
+    let slots = methods::slots();
+    let number = |key: &str| -> Result<Option<f64>, SceneError> {
+        match obj.get(key) {
+            None => Ok(None),
+            Some(Value::Number(n)) => Ok(n.as_f64()),
+            Some(other) => Err(SceneError::at(
+                join(path, key),
+                format!("invalid type: {}, expected f64", kind(other)),
+            )),
+        }
+    };
+    let mut block = MaterialBlock {
+        density: number("density")?
+            .ok_or_else(|| SceneError::at(path, "missing field `density`"))?,
+        xsph: number("xsph")?.unwrap_or(0.0),
+        methods: Vec::new(),
+    };
+    for (key, value) in obj {
+        if MATERIAL_KEYS.contains(&key.as_str()) {
+            continue;
+        }
+        let Some(slot) = slots.iter().find(|s| s.key == key) else {
+            let names: Vec<&str> = MATERIAL_KEYS
+                .iter()
+                .copied()
+                .chain(slots.iter().map(|s| s.key))
+                .collect();
+            return Err(SceneError::at(
+                join(path, key),
+                format!("unknown field `{key}`, expected one of {}", quoted(&names)),
+            ));
+        };
+        block
+            .methods
+            .push(crate::blocks::slot(value, slot, &join(path, key))?);
+    }
+    // Slots in registration order, whatever the order of the keys.
+    block
+        .methods
+        .sort_by_key(|(m, _)| slots.iter().position(|s| s.key == m.slot().key));
+    Ok(block)
+}
+
+/// The JSON Schema of a parameter.
+fn param_schema(p: &Param) -> Value {
+    let doc = format!("{} {}", p.doc, p.unit_text());
+    match p.kind {
+        Kind::Real { range, .. } | Kind::Derived { range } => {
+            let mut o = json!({
+                "description": format!("{doc}, {}.", range.describe()),
+                "type": "number"
+            });
+            if range.min.is_finite() {
+                let key = if range.min_closed {
+                    "minimum"
+                } else {
+                    "exclusiveMinimum"
+                };
+                o[key] = json!(range.min);
+            }
+            if range.max.is_finite() {
+                let key = if range.max_closed {
+                    "maximum"
+                } else {
+                    "exclusiveMaximum"
+                };
+                o[key] = json!(range.max);
+            }
+            if let Kind::Real {
+                default: Some(d), ..
+            } = p.kind
+            {
+                o["default"] = json!(d);
+            }
+            o
+        }
+        Kind::Count { default, min } => json!({
+            "description": doc, "type": "integer", "minimum": min, "default": default
+        }),
+        Kind::Flag { default } => {
+            json!({ "description": doc, "type": "boolean", "default": default })
+        }
+        Kind::Retired { .. } => json!({}),
+    }
+}
+
+/// The JSON Schema of a method block: `method` is its name, the rest its parameters.
+fn method_schema(spec: &MethodSpec) -> Value {
+    let mut properties = serde_json::Map::new();
+    properties.insert(
+        "method".into(),
+        json!({ "type": "string", "const": spec.name }),
+    );
+    let mut required = vec![json!("method")];
+    for p in spec.params.iter().filter(|p| p.is_current()) {
+        properties.insert(p.key.into(), param_schema(p));
+        if matches!(p.kind, Kind::Real { default: None, .. }) {
+            required.push(json!(p.key));
+        }
+    }
+    json!({
+        "description": spec.doc,
+        "type": "object",
+        "properties": properties,
+        "additionalProperties": false,
+        "required": required,
+    })
+}
+
+/// The schema of a slot: one of its methods.
+fn slot_schema(slot: &SlotSpec) -> Value {
+    let methods: Vec<Value> = methods::slot_methods(slot.key)
+        .map(|m| method_schema(m.spec()))
+        .collect();
+    json!({ "description": slot.doc, "oneOf": methods })
+}
+
+fn schema(v: Value) -> Schema {
+    Schema::try_from(v).unwrap_or_default()
+}
+
+/// The schema of a material, from the registered slots.
+pub struct MaterialSchema;
+
+impl JsonSchema for MaterialSchema {
+    fn schema_name() -> Cow<'static, str> {
+        "Material".into()
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        let mut properties = serde_json::Map::new();
+        properties.insert(
+            "density".into(),
+            json!({ "description": "Rest density ρ₀ (kg/m³).", "type": "number" }),
+        );
+        properties.insert(
+            "xsph".into(),
+            json!({
+                "description": "XSPH velocity smoothing coefficient (dimensionless, 0 = off; 0.01–0.05 typical).",
+                "type": "number", "default": 0.0
+            }),
+        );
+        for slot in methods::slots() {
+            properties.insert(slot.key.into(), slot_schema(slot));
+        }
+        schema(json!({
+            "description": "A material.",
+            "type": "object",
+            "properties": properties,
+            "additionalProperties": false,
+            "required": ["density"],
+        }))
+    }
+}
+
+/// The schema of the pressure solver block, from the registered solvers.
+pub struct PressureSchema;
+
+impl JsonSchema for PressureSchema {
+    fn schema_name() -> Cow<'static, str> {
+        "Pressure".into()
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        let methods: Vec<Value> = methods::PRESSURE
+            .iter()
+            .map(|m| method_schema(m.spec()))
+            .collect();
+        schema(json!({ "description": "Pressure solver.", "oneOf": methods }))
+    }
+}
+
+/// The schema of an output attribute: the particles' fields and the methods'.
+pub struct AttributeSchema;
+
+impl JsonSchema for AttributeSchema {
+    fn schema_name() -> Cow<'static, str> {
+        "Attribute".into()
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        let fields: Vec<Value> = methods::fields()
+            .iter()
+            .map(|f| {
+                let unit = match f.unit {
+                    "1" => String::new(),
+                    u => format!(" ({u})"),
+                };
+                json!({ "description": format!("{}{unit}", f.doc), "type": "string", "const": f.name })
+            })
+            .collect();
+        schema(json!({ "oneOf": fields }))
+    }
 }

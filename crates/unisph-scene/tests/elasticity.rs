@@ -3,7 +3,7 @@
 
 mod common;
 
-use unisph::elasticity::extract_rotation;
+use unisph::elasticity::{extract_rotation, peer2018, ElasticSolids};
 use unisph::{Quat, Real, Vec3, World};
 
 /// A cantilever clamped over x < 0, free over 0 < x < `length`, square cross-section `side`
@@ -213,9 +213,15 @@ fn zero_energy_error(w: &World) -> Real {
         s.id.iter()
             .map(|&id| p.x[inv[id as usize] as usize])
             .collect();
+    // The rotations Peer 2018 last extracted.
+    let rotation = &w
+        .stage::<ElasticSolids>()
+        .and_then(|e| e.find::<peer2018::Implicit>())
+        .expect("a Peer 2018 solid")
+        .rotation;
     let (mut sum, mut n) = (0.0f64, 0usize);
     for a in 0..s.len() {
-        let f = s.deformation_gradient(&x, a);
+        let f = s.deformation_gradient(&x, a, rotation[a]);
         let range = s.neighbors.offsets[a] as usize..s.neighbors.offsets[a + 1] as usize;
         for &b in &s.neighbors.indices[range] {
             let b = b as usize;
@@ -391,7 +397,7 @@ fn contact_run(w: &mut World, t: f64) -> Contact {
     run_until(w, t, |w| {
         c.closest = c.closest.min(closest_contact(w));
         c.fastest = c.fastest.max(w.last_v_max);
-        c.guarded += u64::from(w.stats.contacts);
+        c.guarded += u64::from(w.stats.counted("contacts"));
         c.steps += 1;
     })
     .unwrap_or_else(|e| panic!("{e}"));

@@ -7,6 +7,7 @@
 mod common;
 
 use common::scene;
+use unisph::field::FieldValues;
 use unisph::{Real, World};
 
 const METHODS: [&str; 2] = ["dfsph", "iisph"];
@@ -24,11 +25,11 @@ struct Watch {
 /// scene's tolerance (the error is the mean compression, so this is the issue's "average density
 /// error below the tolerance at every step").
 fn run_until(world: &mut World, t_end: f64, watch: &mut Watch) {
-    let tol = world.settings.pressure.density_tolerance().unwrap();
+    let tol = world.pipeline.pressure.density_tolerance().unwrap();
     while world.time < t_end - 1e-9 {
         let max_dt = (t_end - world.time) as Real;
         world.step(max_dt).unwrap_or_else(|e| panic!("{e}"));
-        let s = world.stats.density.unwrap();
+        let s = world.stats.solve("density").unwrap();
         assert!(
             s.converged && s.error <= tol,
             "step {}: density error {} > tolerance {tol} after {} iterations",
@@ -96,8 +97,10 @@ fn hydrostatic(method: &str) {
         run_until(w, settle + 0.01 * (s + 1) as f64, &mut watch);
         let p = &w.particles;
         common::add_layer_ratios(p, &p.pressure, g, area, per_layer, &mut ratio, &mut count);
-        let q = &p.density_warm_start;
-        common::add_layer_ratios(p, q, g, area, per_layer, &mut solo, &mut solo_count);
+        let Some(FieldValues::Scalar(q)) = w.field("density_pressure") else {
+            panic!("an implicit solver shows its density solve's pressure")
+        };
+        common::add_layer_ratios(p, &q, g, area, per_layer, &mut solo, &mut solo_count);
     }
     let mut worst = 0.0 as Real;
     for layer in 2..layers {

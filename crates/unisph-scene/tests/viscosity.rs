@@ -59,7 +59,10 @@ fn implicit_is_stable(viscosity: &str, name: &str, min_height: Real, max_front: 
     run_until(&mut w, 1.0, |w| {
         steps += 1;
         fastest = fastest.max(w.last_v_max);
-        let r = w.stats.viscosity.expect("a viscosity solve every step");
+        let r = w
+            .stats
+            .solve("viscosity")
+            .expect("a viscosity solve every step");
         assert!(r.converged, "{name} step {}: {r:?}", w.steps);
         iterations += r.iterations;
     });

@@ -29,7 +29,16 @@ use crate::elasticity::Solids;
 use crate::neighbors::NeighborList;
 use crate::particles::Particles;
 use crate::periodic::Periodic;
+use crate::report::CountSpec;
+use crate::stage::{Filter, Stage, StageRun, StepContext};
 use crate::{Real, Vec3};
+
+/// What the guard reports each step.
+pub const CONTACTS: CountSpec = CountSpec {
+    key: "contacts",
+    label: "contact guard",
+    noun: "pairs of different bodies held apart",
+};
 
 /// Settings of the guard.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -58,6 +67,14 @@ struct Pair {
     r: Real,
 }
 
+/// The step a sweep is for: periodic axes, Δt (s) and the particle spacing d (m).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Pairing {
+    pub periodic: Periodic,
+    pub dt: Real,
+    pub spacing: Real,
+}
+
 /// Reused arrays.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct ContactScratch {
@@ -68,19 +85,17 @@ pub(crate) struct ContactScratch {
 }
 
 impl ContactGuard {
-    /// Apply the guard to `p.v` for a step of `dt` (positions are those the step will move
+    /// Apply the guard to `p.v` for a step of `step.dt` (positions are those the step will move
     /// from); returns the number of pairs it corrected.
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn apply(
         &self,
         solids: &Solids,
         p: &mut Particles,
         nb: &NeighborList,
-        per: &Periodic,
-        dt: Real,
-        spacing: Real,
+        step: Pairing,
         scratch: &mut ContactScratch,
     ) -> u32 {
+        let (per, dt, spacing) = (&step.periodic, step.dt, step.spacing);
         let one_body = solids.len() == p.len() && solids.body.iter().all(|&b| b == solids.body[0]);
         if self.distance <= 0.0 || solids.is_empty() || dt <= 0.0 || one_body {
             return 0;
@@ -93,7 +108,7 @@ impl ContactGuard {
         inv_mass.clear();
         inv_mass.extend(p.mass.iter().map(|&m| 1.0 / m));
         // The solids' particle indices this step (found by `Solids::gather` after the reorder).
-        let solid_index = &solids.scratch.index;
+        let solid_index = &solids.index;
         for (s, &i) in solid_index.iter().enumerate() {
             label[i as usize] = solids.body[s];
             if solids.fixed[s] {
@@ -157,6 +172,57 @@ impl ContactGuard {
     }
 }
 
+/// After the pressure solve: the clamped solids held still, then the contact guard.
+#[derive(Default)]
+pub struct SolidGuard {
+    pub guard: ContactGuard,
+    scratch: ContactScratch,
+}
+
+impl SolidGuard {
+    pub fn new(guard: ContactGuard) -> Self {
+        Self {
+            guard,
+            scratch: ContactScratch::default(),
+        }
+    }
+}
+
+impl Stage for SolidGuard {
+    fn name(&self) -> &'static str {
+        "contact guard"
+    }
+
+    fn counts(&self) -> &'static [CountSpec] {
+        &[CONTACTS]
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        // A body label and an inverse mass per particle.
+        p.len() * (4 + std::mem::size_of::<Real>())
+    }
+}
+
+impl Filter for SolidGuard {
+    fn filter(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun) {
+        let solids = ctx.solids;
+        solids.hold_fixed(p);
+        if solids.is_empty() {
+            return;
+        }
+        let step = Pairing {
+            periodic: *ctx.periodic,
+            dt: ctx.dt,
+            spacing: ctx.spacing,
+        };
+        let (guard, scratch) = (&self.guard, &mut self.scratch);
+        let n = run.profile.time("contact guard", || {
+            guard.apply(solids, p, ctx.neighbors, step, scratch)
+        });
+        run.stats.count(&CONTACTS, n);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -179,7 +245,7 @@ mod tests {
             s.id.push(k as u32);
             s.body.push(0);
             s.fixed.push(clamp && k == 0);
-            s.scratch.index.push(k as u32);
+            s.index.push(k as u32);
         }
         let n = x.len() as u32;
         let mut nb = NeighborList {
@@ -191,6 +257,14 @@ mod tests {
             nb.offsets.push(nb.indices.len() as u32);
         }
         (s, p, nb)
+    }
+
+    fn pairing(dt: Real, spacing: Real) -> Pairing {
+        Pairing {
+            periodic: Periodic::none(),
+            dt,
+            spacing,
+        }
     }
 
     fn momentum(p: &Particles) -> Vec3 {
@@ -212,9 +286,7 @@ mod tests {
             &s,
             &mut p,
             &nb,
-            &Periodic::none(),
-            dt,
-            d,
+            pairing(dt, d),
             &mut ContactScratch::default(),
         );
         assert_eq!(n, 1);
@@ -240,9 +312,7 @@ mod tests {
                 &s,
                 &mut p,
                 &nb,
-                &Periodic::none(),
-                dt,
-                d,
+                pairing(dt, d),
                 &mut ContactScratch::default()
             ),
             0
@@ -256,9 +326,7 @@ mod tests {
                 &s,
                 &mut p,
                 &nb,
-                &Periodic::none(),
-                dt,
-                d,
+                pairing(dt, d),
                 &mut ContactScratch::default()
             ),
             0
@@ -285,9 +353,7 @@ mod tests {
             &s,
             &mut p,
             &nb,
-            &Periodic::none(),
-            dt,
-            d,
+            pairing(dt, d),
             &mut ContactScratch::default(),
         );
         assert_eq!(n, 4);

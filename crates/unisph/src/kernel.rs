@@ -258,6 +258,26 @@ pub enum KernelKind {
     WendlandC2,
 }
 
+/// Run `$body` with `$k` bound to the kernel `$kind` names at support `$h`: the body is compiled
+/// once per kernel, so the pair loops inside it call the kernel without a branch.
+///
+/// `with_kernel!(ctx.kernel, ctx.support, |k| accelerate(k, ...))`
+#[macro_export]
+macro_rules! with_kernel {
+    ($kind:expr, $h:expr, |$k:ident| $body:expr) => {
+        match $kind {
+            $crate::kernel::KernelKind::CubicSpline => {
+                let $k = &$crate::kernel::CubicSpline::new($h);
+                $body
+            }
+            $crate::kernel::KernelKind::WendlandC2 => {
+                let $k = &$crate::kernel::WendlandC2::new($h);
+                $body
+            }
+        }
+    };
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

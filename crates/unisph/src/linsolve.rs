@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use crate::parallel::{self, CHUNK};
-use crate::pressure::SolveReport;
+use crate::report::SolveReport;
 use crate::{Mat3, Real, Vec3};
 
 /// Scratch vectors of one solve, kept between steps.

@@ -7,7 +7,7 @@
 use std::collections::BinaryHeap;
 
 use crate::boundary::akinci2012::lattice_volume;
-use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
+use crate::kernel::Kernel;
 use crate::profile::Profile;
 use crate::world::World;
 use crate::Real;
@@ -21,10 +21,9 @@ impl World {
     /// number of threads. `true` = leave out.
     pub fn start_overlaps(&mut self, tolerance: Real) -> Vec<bool> {
         let h = self.settings.support_radius;
-        match self.settings.kernel {
-            KernelKind::CubicSpline => self.start_overlaps_with(&CubicSpline::new(h), tolerance),
-            KernelKind::WendlandC2 => self.start_overlaps_with(&WendlandC2::new(h), tolerance),
-        }
+        crate::with_kernel!(self.settings.kernel, h, |k| {
+            self.start_overlaps_with(k, tolerance)
+        })
     }
 
     fn start_overlaps_with<K: Kernel>(&mut self, k: &K, tolerance: Real) -> Vec<bool> {
@@ -32,8 +31,8 @@ impl World {
         if n == 0 {
             return Vec::new();
         }
-        self.search(k.support(), &mut Profile::default());
-        self.compute_density(k);
+        self.search(&mut Profile::default());
+        self.compute_density();
         let d = self.spacing();
         let limit = d * d * d / lattice_volume(k, d) * (1.0 + tolerance);
         let (p, per) = (&self.particles, &self.settings.periodic);
@@ -73,6 +72,9 @@ impl World {
     pub fn leave_out(&mut self, out: &[bool]) {
         let keep: Vec<bool> = out.iter().map(|&o| !o).collect();
         self.particles.retain(&keep);
+        for s in self.pipeline.stages_mut() {
+            s.retain(&keep, &self.particles);
+        }
         self.neighbors = Default::default();
     }
 }

@@ -3,7 +3,9 @@
 use crate::neighbors::permute;
 use crate::{Real, Vec3};
 
-/// Dynamic particles. Every field is one value per particle; `permute` must touch them all.
+/// Dynamic particles: what every particle has, whatever its methods. Every field is one value per
+/// particle, and `for_each_field!` lists them all, so that `permute`, `retain` and the memory
+/// count cannot miss one. A method's own per-particle state lives in its stage.
 #[derive(Default, Clone, Debug)]
 pub struct Particles {
     /// Position x (m).
@@ -24,12 +26,6 @@ pub struct Particles {
     pub rest_density: Vec<Real>,
     /// Rest volume V⁰ = m/ρ₀ (m³).
     pub rest_volume: Vec<Real>,
-    /// Last density-solve pressure (Pa), the warm start of DFSPH's and IISPH's density solves.
-    pub density_warm_start: Vec<Real>,
-    /// Last divergence-solve pressure times Δt (Pa s), DFSPH's warm start.
-    pub divergence_warm_start: Vec<Real>,
-    /// Last implicit-viscosity velocity change (m/s), the warm start of the next solve.
-    pub viscosity_warm_start: Vec<Vec3>,
     /// Index into the world's materials.
     pub material: Vec<u16>,
     /// The particle's index at creation; stays with the particle through reorders.
@@ -46,9 +42,6 @@ macro_rules! for_each_field {
         $f(&mut $self.mass $(, $arg)*);
         $f(&mut $self.rest_density $(, $arg)*);
         $f(&mut $self.rest_volume $(, $arg)*);
-        $f(&mut $self.density_warm_start $(, $arg)*);
-        $f(&mut $self.divergence_warm_start $(, $arg)*);
-        $f(&mut $self.viscosity_warm_start $(, $arg)*);
         $f(&mut $self.material $(, $arg)*);
         $f(&mut $self.id $(, $arg)*);
     };
@@ -74,9 +67,6 @@ impl Particles {
         self.mass.push(mass);
         self.rest_density.push(rest_density);
         self.rest_volume.push(mass / rest_density);
-        self.density_warm_start.push(0.0);
-        self.divergence_warm_start.push(0.0);
-        self.viscosity_warm_start.push(Vec3::ZERO);
         self.material.push(material);
     }
 
@@ -104,9 +94,15 @@ impl Particles {
         }
     }
 
-    /// Bytes held per particle by these arrays.
+    /// Bytes held per particle by these arrays (the element sizes of every field).
     pub fn bytes_per_particle() -> usize {
-        5 * std::mem::size_of::<Vec3>() + 6 * std::mem::size_of::<Real>() + 2 + 4
+        fn size<T>(_: &mut Vec<T>, total: &mut usize) {
+            *total += std::mem::size_of::<T>();
+        }
+        let mut total = 0;
+        let mut probe = Particles::default();
+        for_each_field!(probe, size, &mut total);
+        total
     }
 
     /// `order[id] = current index`, to present particles in creation order.
@@ -146,7 +142,7 @@ mod tests {
         p.retain(&keep);
         assert_eq!(p.len(), 3);
         assert_eq!(p.density.len(), 3);
-        assert_eq!(p.divergence_warm_start.len(), 3);
+        assert_eq!(p.pressure.len(), 3);
         for i in 0..3 {
             // Each kept particle keeps its own fields: created k-th at x = k, mass 1 + k.
             let k = p.x[i].x;
@@ -173,8 +169,6 @@ mod tests {
             p.a[i] = Vec3::splat(20.0 + f);
             p.density[i] = 30.0 + f;
             p.pressure[i] = 40.0 + f;
-            p.density_warm_start[i] = 50.0 + f;
-            p.divergence_warm_start[i] = 60.0 + f;
         }
         p.permute(&[3, 0, 4, 1, 2]);
         for (new, old) in [3usize, 0, 4, 1, 2].into_iter().enumerate() {
@@ -184,8 +178,6 @@ mod tests {
             assert_eq!(p.a[new], Vec3::splat(20.0 + f));
             assert_eq!(p.density[new], 30.0 + f);
             assert_eq!(p.pressure[new], 40.0 + f);
-            assert_eq!(p.density_warm_start[new], 50.0 + f);
-            assert_eq!(p.divergence_warm_start[new], 60.0 + f);
             assert_eq!(p.mass[new], 1.0 + f);
             assert_eq!(p.rest_density[new], 1000.0 + f);
             assert_eq!(p.rest_volume[new], (1.0 + f) / (1000.0 + f));
@@ -193,5 +185,13 @@ mod tests {
             assert_eq!(p.id[new], old as u32);
         }
         assert_eq!(p.index_of_id(), vec![1, 3, 4, 0, 2]);
+    }
+
+    #[test]
+    fn the_memory_count_follows_the_fields() {
+        // x, v, a (3 vectors), density, pressure, mass, rest density, rest volume (5 reals),
+        // material (u16), id (u32).
+        let expected = 3 * std::mem::size_of::<Vec3>() + 5 * std::mem::size_of::<Real>() + 2 + 4;
+        assert_eq!(Particles::bytes_per_particle(), expected);
     }
 }

@@ -1,30 +1,24 @@
-//! The simulation state: particles, boundaries, materials, settings and clock.
+//! The simulation state: particles, boundaries, materials, the pipeline of stages, settings and
+//! clock.
 
 use crate::boundary::akinci2012::lattice_volume;
-use crate::boundary::BoundarySet;
-use crate::elasticity::{ElasticBody, ElasticityMethod, Solids};
-use crate::kernel::{CubicSpline, KernelKind, WendlandC2};
+use crate::boundary::{BoundarySet, LatticeWalls};
+use crate::contact::SolidGuard;
+use crate::elasticity::{ElasticBody, Solids};
+use crate::field::{FieldSpec, FieldValues, PARTICLE_FIELDS};
+use crate::gravity::Gravity;
 use crate::neighbors::{CellGrid, NeighborList};
 use crate::particles::Particles;
 use crate::periodic::Periodic;
-use crate::pressure::{PressureMethod, PressureSystem, StepStats};
+use crate::pressure::{Couplings, PressureKind, PressureSolver};
 use crate::profile::Profile;
+use crate::report::{CountSpec, ReportSpec, RunStats, StepStats};
+use crate::stage::{Filter, Force, Install, PipelineBuilder, Setup, Stage, VelocitySolve};
 use crate::timestep::TimeStepSettings;
-use crate::viscosity::{laplacian_coefficient, ViscosityMethod};
+use crate::viscosity::xsph::Xsph;
 use crate::{Real, SimError, Vec3};
 
-/// A material: what its particles are made of.
-#[derive(Clone, Debug)]
-pub struct Material {
-    pub name: String,
-    /// Rest density ρ₀ (kg/m³).
-    pub density: Real,
-    pub viscosity: ViscosityMethod,
-    /// XSPH coefficient (dimensionless, 0 = off).
-    pub xsph: Real,
-    /// Elasticity model of an elastic solid; `None` for a fluid.
-    pub elasticity: Option<ElasticityMethod>,
-}
+pub use crate::stage::Material;
 
 /// Global solver settings.
 #[derive(Clone, Debug)]
@@ -33,11 +27,10 @@ pub struct Settings {
     pub particle_radius: Real,
     /// Support radius h (m); 4r is the usual choice.
     pub support_radius: Real,
-    pub kernel: KernelKind,
+    pub kernel: crate::kernel::KernelKind,
     /// Gravity (m/s²).
     pub gravity: Vec3,
     pub time_step: TimeStepSettings,
-    pub pressure: PressureMethod,
     /// Steps between Z-order reorders of the particle arrays (0 = never).
     pub reorder_interval: u64,
     /// Speed (m/s) above which a particle counts as blown up.
@@ -56,13 +49,72 @@ pub struct Neighborhood {
     pub boundary: NeighborList,
 }
 
+/// The stages a world runs each step, in order (`step.rs`).
+pub struct Pipeline {
+    pub forces: Vec<Box<dyn Force>>,
+    pub solves: Vec<Box<dyn VelocitySolve>>,
+    pub pressure: Box<dyn PressureSolver>,
+    pub couplings: Couplings,
+    pub filters: Vec<Box<dyn Filter>>,
+}
+
+impl Pipeline {
+    /// Every stage, in the order of the step.
+    pub fn stages(&self) -> impl Iterator<Item = &dyn Stage> {
+        let forces = self.forces.iter().map(|s| &**s as &dyn Stage);
+        let solves = self.solves.iter().map(|s| &**s as &dyn Stage);
+        let couplings = self.couplings.iter().map(|s| &**s as &dyn Stage);
+        let filters = self.filters.iter().map(|s| &**s as &dyn Stage);
+        forces
+            .chain(solves)
+            .chain(std::iter::once(&*self.pressure as &dyn Stage))
+            .chain(couplings)
+            .chain(filters)
+    }
+
+    pub fn stages_mut(&mut self) -> impl Iterator<Item = &mut dyn Stage> {
+        let forces = self.forces.iter_mut().map(|s| &mut **s as &mut dyn Stage);
+        let solves = self.solves.iter_mut().map(|s| &mut **s as &mut dyn Stage);
+        let couplings = self
+            .couplings
+            .iter_mut()
+            .map(|s| &mut **s as &mut dyn Stage);
+        let filters = self.filters.iter_mut().map(|s| &mut **s as &mut dyn Stage);
+        forces
+            .chain(solves)
+            .chain(std::iter::once(&mut *self.pressure as &mut dyn Stage))
+            .chain(couplings)
+            .chain(filters)
+    }
+}
+
+/// The boundary samples of a world: surface samples (Akinci volumes) and lattice samples that
+/// continue the fluid lattice (spacing d = 2r, volume d³, density rows of their own under the
+/// implicit solvers: see `BoundarySet`).
+#[derive(Clone, Debug, Default)]
+pub struct Walls {
+    pub surface: Vec<Vec3>,
+    pub lattice: Vec<Vec3>,
+}
+
+/// The methods of a world: its pressure solver, and each material's methods with the rank of
+/// their stage (`methods::rank`) and what puts them in place.
+pub struct Methods {
+    pub pressure: Box<dyn PressureSolver>,
+    pub materials: Vec<(u16, u32, Install)>,
+}
+
+/// Stage ranks of the built-in filters: after every registered method.
+const SOLID_GUARD_RANK: u32 = 1 << 20;
+const XSPH_RANK: u32 = SOLID_GUARD_RANK + 1;
+
 /// Everything a run evolves.
 pub struct World {
     pub settings: Settings,
     pub materials: Vec<Material>,
     pub particles: Particles,
     pub boundary: BoundarySet,
-    /// Rest state of the elastic particles (empty without elastic bodies).
+    /// Rest state of the solid particles (empty without solid bodies).
     pub solids: Solids,
     pub neighbors: Neighborhood,
     /// Simulated time (s), kept in f64 so long runs do not lose steps to rounding.
@@ -77,27 +129,20 @@ pub struct World {
     /// The fastest dynamic particle's speed when the last step was chosen (m/s).
     pub last_v_max: Real,
     pub profile: Profile,
-    /// What the pressure solvers did in the last step.
+    /// What the solvers did in the last step.
     pub stats: StepStats,
-    pub(crate) pressure_system: PressureSystem,
-    pub(crate) contact_scratch: crate::contact::ContactScratch,
-    pub(crate) viscosity_systems: crate::viscosity::ImplicitSystems,
-    pub(crate) scratch: Vec<Vec3>,
-    /// The viscous Laplacian's coefficient C at this kernel and spacing
-    /// (`viscosity::laplacian_coefficient`).
-    pub laplacian: Real,
+    pub pipeline: Pipeline,
 }
 
 impl World {
-    /// Assemble a world; boundary volumes are computed here, once. `boundary_samples` are
-    /// surface samples (Akinci volumes); `lattice_walls` continue the fluid lattice (spacing
-    /// d = 2r, volume d³, density constraints in the implicit solvers: see `BoundarySet`).
+    /// Assemble a world; boundary volumes are computed here, once, and every method is put in
+    /// place.
     pub fn new(
         settings: Settings,
         materials: Vec<Material>,
         particles: Particles,
-        boundary_samples: Vec<Vec3>,
-        lattice_walls: Vec<Vec3>,
+        walls: Walls,
+        methods: Methods,
     ) -> Result<Self, SimError> {
         if !(settings.particle_radius > 0.0 && settings.support_radius > 0.0) {
             return Err(SimError::InvalidSetup(
@@ -127,23 +172,10 @@ impl World {
         }
         let mut particles = particles;
         particles.x.iter_mut().for_each(|x| *x = per.wrap(*x));
-        let (surface, lattice) = (boundary_samples, lattice_walls);
-        let (boundary, laplacian) = match settings.kernel {
-            KernelKind::CubicSpline => {
-                let k = CubicSpline::new(h);
-                (
-                    BoundarySet::with_lattice(surface, lattice, lattice_volume(&k, d), &k, per),
-                    laplacian_coefficient(&k, d),
-                )
-            }
-            KernelKind::WendlandC2 => {
-                let k = WendlandC2::new(h);
-                (
-                    BoundarySet::with_lattice(surface, lattice, lattice_volume(&k, d), &k, per),
-                    laplacian_coefficient(&k, d),
-                )
-            }
-        };
+        let boundary = crate::with_kernel!(settings.kernel, h, |k| {
+            BoundarySet::with_lattice(walls.surface, walls.lattice, lattice_volume(k, d), k, per)
+        });
+        let pipeline = Self::pipeline(&settings, &materials, &boundary, methods);
         Ok(Self {
             settings,
             materials,
@@ -159,16 +191,61 @@ impl World {
             last_v_max: 0.0,
             profile: Profile::default(),
             stats: StepStats::default(),
-            pressure_system: PressureSystem::default(),
-            contact_scratch: Default::default(),
-            viscosity_systems: Default::default(),
-            scratch: Vec::new(),
-            laplacian,
+            pipeline,
         })
     }
 
-    /// Make `bodies` elastic: their particles' current positions become their rest state. Every
-    /// particle of an elastic material must be in exactly one body. Called once, before the first
+    /// The stages: gravity first, the materials' methods in registration order, the pressure
+    /// solver with the lattice walls coupled in (implicit solvers), the solids' guard and XSPH.
+    fn pipeline(
+        settings: &Settings,
+        materials: &[Material],
+        boundary: &BoundarySet,
+        methods: Methods,
+    ) -> Pipeline {
+        let setup = Setup {
+            kernel: settings.kernel,
+            support: settings.support_radius,
+            spacing: 2.0 * settings.particle_radius,
+            gravity: settings.gravity,
+            periodic: &settings.periodic,
+            materials,
+        };
+        let mut b = PipelineBuilder::default();
+        b.set_rank(0);
+        b.force(|| Gravity);
+        for (index, rank, install) in methods.materials {
+            b.set_rank(rank);
+            install(&mut b, &setup, index);
+        }
+        if materials.iter().any(|m| m.solid) {
+            b.set_rank(SOLID_GUARD_RANK);
+            b.filter(|| SolidGuard::new(settings.contact));
+        }
+        if materials.iter().any(|m| m.xsph > 0.0) {
+            b.set_rank(XSPH_RANK);
+            b.filter(|| Xsph::new(materials.iter().map(|m| m.xsph).collect()));
+        }
+        let crate::stage::Stages {
+            forces,
+            solves,
+            filters,
+        } = b.finish();
+        let mut couplings: Couplings = Vec::new();
+        if methods.pressure.kind() == PressureKind::Implicit && boundary.has_lattice() {
+            couplings.push(Box::new(LatticeWalls::default()));
+        }
+        Pipeline {
+            forces,
+            solves,
+            pressure: methods.pressure,
+            couplings,
+            filters,
+        }
+    }
+
+    /// Make `bodies` solid: their particles' current positions become their rest state. Every
+    /// particle of a solid material must be in exactly one body. Called once, before the first
     /// step and after any particle is left out (ids must be final).
     pub fn add_elastic_bodies(&mut self, bodies: &[ElasticBody]) -> Result<(), SimError> {
         if !bodies.is_empty() && self.settings.periodic.any() {
@@ -176,24 +253,14 @@ impl World {
                 "elastic bodies in a periodic domain are not supported yet".into(),
             ));
         }
-        let methods: Vec<_> = self.materials.iter().map(|m| m.elasticity).collect();
-        for (m, method) in self.materials.iter().zip(&methods) {
-            if let Some(method) = method {
-                method
-                    .elastic()
-                    .check()
-                    .map_err(|e| SimError::InvalidSetup(format!("material {}: {e}", m.name)))?;
-            }
-        }
+        let solid: Vec<bool> = self.materials.iter().map(|m| m.solid).collect();
         let h = self.settings.support_radius;
-        self.solids = match self.settings.kernel {
-            KernelKind::CubicSpline => {
-                Solids::new(&CubicSpline::new(h), &self.particles, &methods, bodies)?
-            }
-            KernelKind::WendlandC2 => {
-                Solids::new(&WendlandC2::new(h), &self.particles, &methods, bodies)?
-            }
-        };
+        self.solids = crate::with_kernel!(self.settings.kernel, h, |k| {
+            Solids::new(k, &self.particles, &solid, bodies)
+        })?;
+        for s in self.pipeline.stages_mut() {
+            s.solids_ready(&self.solids);
+        }
         Ok(())
     }
 
@@ -201,49 +268,77 @@ impl World {
     pub fn spacing(&self) -> Real {
         2.0 * self.settings.particle_radius
     }
-}
 
-impl World {
+    /// The stage of type `T`, if the world has one (a method's state, for tests and tools).
+    pub fn stage<T: Stage>(&self) -> Option<&T> {
+        self.pipeline.stages().find_map(|s| s.downcast_ref::<T>())
+    }
+
+    /// The solves this world's stages report, in the order of the step (each key once).
+    pub fn reports(&self) -> Vec<&'static ReportSpec> {
+        let mut out: Vec<&'static ReportSpec> = Vec::new();
+        let pressure = self.pipeline.pressure.reports().iter();
+        for r in pressure.chain(self.pipeline.stages().flat_map(|s| s.reports())) {
+            if !out.iter().any(|o| o.key == r.key) {
+                out.push(r);
+            }
+        }
+        out
+    }
+
+    /// The counts this world's stages report.
+    pub fn counts(&self) -> Vec<&'static CountSpec> {
+        self.pipeline.stages().flat_map(|s| s.counts()).collect()
+    }
+
+    /// Empty run totals with this world's reports in their order.
+    pub fn run_stats(&self) -> RunStats {
+        RunStats {
+            solves: self
+                .reports()
+                .into_iter()
+                .map(|r| (r, Default::default()))
+                .collect(),
+            counts: self.counts().into_iter().map(|c| (c, 0, 0)).collect(),
+            ..RunStats::default()
+        }
+    }
+
+    /// The fields this world can show: the particles', then its stages'.
+    pub fn fields(&self) -> Vec<&'static FieldSpec> {
+        PARTICLE_FIELDS
+            .iter()
+            .chain(self.pipeline.stages().flat_map(|s| s.fields()))
+            .collect()
+    }
+
+    /// The values of field `name`, one per particle in the order of the particle arrays.
+    pub fn field(&self, name: &str) -> Option<FieldValues> {
+        let p = &self.particles;
+        Some(match name {
+            "velocity" => FieldValues::Vector(p.v.clone()),
+            "density" => FieldValues::Scalar(p.density.clone()),
+            "pressure" => FieldValues::Scalar(p.pressure.clone()),
+            "material" => FieldValues::Integer(p.material.iter().map(|&m| m as i32).collect()),
+            "id" => FieldValues::Integer(p.id.iter().map(|&i| i as i32).collect()),
+            _ => return self.pipeline.stages().find_map(|s| s.field(name, p)),
+        })
+    }
+
     /// Bytes the run will hold, estimated with 40 fluid and 15 boundary neighbours per particle.
     pub fn estimated_memory(&self) -> usize {
         let n = self.particles.len();
         let v = std::mem::size_of::<Vec3>();
-        let per_particle = crate::particles::Particles::bytes_per_particle()
+        let per_particle = Particles::bytes_per_particle()
             + 4 * (40 + 15 + 2)      // neighbour lists (indices + offsets)
-            + 4 + v + 2 * 12          // grid: order, sorted positions, sort pairs and their buffer
-            + v; // scratch velocities
-        let implicit = if self.settings.pressure.is_implicit() {
-            // cached pair scalars, positions, g_i, G q, 1/|L_ii|, 1/ρ₀, source, unknown, next,
-            // counts
-            40 * std::mem::size_of::<Real>() + 3 * v + 5 * std::mem::size_of::<Real>() + 4
-        } else {
-            0
-        };
-        // position, volume, self density, lattice flag, grid; a lattice sample next to the fluid
-        // also holds a row of the implicit solve (≈ 15 pair entries of 8 B and 8 scalars).
+            + 4 + v + 2 * 12; // grid: order, sorted positions, sort pairs and their buffer
+                              // position, volume, self density, lattice flag, grid.
         let per_boundary = v + 2 * std::mem::size_of::<Real>() + 1 + 4 + v + 12;
-        let wall_pairs = if self.settings.pressure.is_implicit() && self.boundary.has_lattice() {
-            // V_b ∇W_ib per fluid–wall pair, stored on both sides.
-            15 * (v + 8)
-        } else {
-            0
-        };
-        // Implicit viscosity: ≈ 40 pairs of (index, u_ij), two blocks and six vectors per member;
-        // Takahashi 2015 holds its own pairs (index, m_j ∇W_ij) and stresses beside those.
-        let mat3 = std::mem::size_of::<crate::Mat3>();
-        let mut viscous = 0;
-        if self.materials.iter().any(|m| m.viscosity.is_implicit()) {
-            viscous += 40 * (4 + v) + 2 * mat3 + 6 * v + 12;
-        }
-        if self
-            .materials
-            .iter()
-            .any(|m| matches!(m.viscosity, ViscosityMethod::Takahashi2015(_)))
-        {
-            viscous += 40 * (4 + v) + 3 * mat3 + 2 * v;
-        }
-        n * (per_particle + implicit + wall_pairs + viscous)
-            + self.boundary.len() * per_boundary
-            + self.solids.bytes()
+        let stages: usize = self
+            .pipeline
+            .stages()
+            .map(|s| s.estimated_bytes(&self.particles, &self.boundary))
+            .sum();
+        n * per_particle + self.boundary.len() * per_boundary + self.solids.bytes() + stages
     }
 }

@@ -11,9 +11,22 @@
 
 use rayon::prelude::*;
 
-use super::{Elastic, Solids};
+use super::{
+    zero_energy, zero_energy_stiffness, Elastic, ElasticModel, ElasticSolids, Gathered, Group,
+    Solids, POISSON_RATIO, SLOT, YOUNGS_MODULUS,
+};
 use crate::parallel::CHUNK;
-use crate::{Mat3, Mat3A, Vec3};
+use crate::params::{Args, MethodSpec, ParamError};
+use crate::profile::Profile;
+use crate::report::SolveReport;
+use crate::stage::{Install, MaterialInfo, MaterialMethod, SlotSpec};
+use crate::{Mat3, Mat3A, Real, Vec3};
+
+pub const SPEC: MethodSpec = MethodSpec {
+    name: "solenthaler2007",
+    doc: "Solenthaler et al. 2007: explicit Green–St-Venant elasticity; limits the time step to cfl · d / c_p (c_p the P-wave speed). The baseline.",
+    params: &[YOUNGS_MODULUS, POISSON_RATIO, zero_energy_stiffness(0.0)],
+};
 
 /// Parameters of the explicit model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -21,43 +34,101 @@ pub struct Solenthaler2007 {
     pub elastic: Elastic,
 }
 
-impl Solids {
-    /// Add the explicit elastic accelerations of group `g` to the scratch `a`.
-    pub(crate) fn solenthaler2007_step(&mut self, g: usize, method: &Solenthaler2007) {
-        let range = self.groups[g].start..self.groups[g].end;
-        let (mu, lambda) = method.elastic.lame();
-        let mut sc = std::mem::take(&mut self.scratch);
-        let off = range.start;
-        let x = &sc.x;
-        let this = &*self;
-        let out: Vec<(Mat3, Mat3)> = range
-            .clone()
-            .into_par_iter()
-            .with_min_len(CHUNK)
-            .map(|s| {
-                let f = this.full_gradient(x, s) + Mat3::IDENTITY - this.rest_gradient[s];
-                let e = (f.transpose() * f - Mat3::IDENTITY) * 0.5;
-                let tr = e.x_axis.x + e.y_axis.y + e.z_axis.z;
-                let stress = e * (2.0 * mu) + Mat3::from_diagonal(Vec3::splat(lambda * tr));
-                (f, f * stress * this.correction[s])
-            })
-            .collect();
-        for (k, (f, q)) in out.into_iter().enumerate() {
-            sc.deformation[off + k] = f;
-            sc.q[off + k] = Mat3A::from(q);
-        }
-        self.force(&sc.q, range.clone(), &mut sc.force);
-        let alpha_e = method.elastic.zero_energy_stiffness * method.elastic.youngs_modulus;
-        self.add_zero_energy_force(
-            &sc.x,
-            &sc.deformation,
-            alpha_e,
-            range.clone(),
-            &mut sc.force,
-        );
-        for s in range {
-            sc.a[s] += sc.force[s] / self.mass[s];
-        }
-        self.scratch = sc;
+/// The registration of Solenthaler 2007.
+pub struct Method;
+
+impl MaterialMethod for Method {
+    fn slot(&self) -> &'static SlotSpec {
+        &SLOT
+    }
+
+    fn spec(&self) -> &'static MethodSpec {
+        &SPEC
+    }
+
+    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+        let params = Solenthaler2007 {
+            elastic: Elastic::from_args(a),
+        };
+        Ok(Box::new(move |b, setup, index| {
+            let model = b
+                .solve(ElasticSolids::default)
+                .model::<Explicit>(index, setup.materials.len());
+            model.by_material.resize(setup.materials.len(), None);
+            model.by_material[index as usize] = Some(params);
+        }))
+    }
+}
+
+/// The explicit step of every Solenthaler 2007 material.
+#[derive(Default)]
+pub struct Explicit {
+    by_material: Vec<Option<Solenthaler2007>>,
+}
+
+impl ElasticModel for Explicit {
+    fn setup(&mut self, _: &Solids) {}
+
+    /// Add the explicit elastic accelerations of `group` to `g.a`.
+    fn step(
+        &mut self,
+        solids: &Solids,
+        group: &Group,
+        g: &mut Gathered,
+        _dt: Real,
+        prof: &mut Profile,
+    ) -> Option<SolveReport> {
+        let method = self.by_material[group.material as usize]?;
+        prof.time("elasticity/explicit", || step(solids, group, &method, g));
+        None
+    }
+
+    fn explicit_time_step(&self, group: &Group, cfl: Real, spacing: Real) -> Option<Real> {
+        let m = self
+            .by_material
+            .get(group.material as usize)
+            .copied()
+            .flatten()?;
+        Some(cfl * spacing / m.elastic.p_wave_speed(group.rest_density))
+    }
+
+    fn bytes(&self, _: usize, _: usize) -> usize {
+        0
+    }
+}
+
+fn step(solids: &Solids, group: &Group, method: &Solenthaler2007, g: &mut Gathered) {
+    let range = group.range();
+    let (mu, lambda) = method.elastic.lame();
+    let off = range.start;
+    let x = &g.x;
+    let out: Vec<(Mat3, Mat3)> = range
+        .clone()
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .map(|s| {
+            let f = solids.full_gradient(x, s) + Mat3::IDENTITY - solids.rest_gradient[s];
+            let e = (f.transpose() * f - Mat3::IDENTITY) * 0.5;
+            let tr = e.x_axis.x + e.y_axis.y + e.z_axis.z;
+            let stress = e * (2.0 * mu) + Mat3::from_diagonal(Vec3::splat(lambda * tr));
+            (f, f * stress * solids.correction[s])
+        })
+        .collect();
+    for (k, (f, q)) in out.into_iter().enumerate() {
+        g.deformation[off + k] = f;
+        g.q[off + k] = Mat3A::from(q);
+    }
+    solids.force(&g.q, range.clone(), &mut g.force);
+    let alpha_e = method.elastic.zero_energy_stiffness * method.elastic.youngs_modulus;
+    zero_energy::explicit_force(
+        solids,
+        &g.x,
+        &g.deformation,
+        alpha_e,
+        range.clone(),
+        &mut g.force,
+    );
+    for s in range {
+        g.a[s] += g.force[s] / solids.mass[s];
     }
 }

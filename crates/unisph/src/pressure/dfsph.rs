@@ -1,19 +1,109 @@
 //! Bender & Koschier 2015/2017, "Divergence-free smoothed particle hydrodynamics": a
 //! divergence-free solve on the current velocities at the start of the step and a constant-density
 //! solve on the predicted ones, both relaxed Jacobi with the factor α_i as preconditioner
-//! (METHODS.md §6.5). The shared operator is in `ppe.rs`.
+//! (METHODS.md §6.5). The shared operator is in `system.rs`, the Jacobi driver in `jacobi.rs`.
 
 use rayon::prelude::*;
 
-use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
+use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
-use crate::pressure::ppe::{
-    correct_density, CompressionOnly, JacobiSettings, PressureSystem, SolveReport,
+use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
+use crate::pressure::{
+    advance_velocity, permute_state, retain_state, Couplings, PressureKind, PressureMethod,
+    PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
 };
+use crate::report::{ErrorKind, ReportSpec};
+use crate::stage::{Stage, StageRun, StepContext};
 use crate::Real;
 
-#[derive(Clone, Debug)]
+/// The parameters, as scenes give them.
+const PARAMS: &[Param] = &[
+    Param::real(
+        "max_density_error",
+        "%",
+        Range::PERCENT,
+        "Largest mean compression after the density solve, in percent of the rest density (SPlisHSPlasH `maxError`). Every material must meet it.",
+    )
+    .default(0.01),
+    Param::real(
+        "max_divergence_error",
+        "%/s",
+        Range::POSITIVE,
+        "Largest mean compression rate after the divergence solve, in percent of the rest density per second. 100 %/s equals SPlisHSPlasH's default `maxErrorV` = 0.1 % per step at Δt = 1 ms.",
+    )
+    .default(100.0),
+    Param::count("min_iterations", 2, 0, "Fewest Jacobi iterations of the density solve."),
+    Param::count("max_iterations", 100, 0, "Most Jacobi iterations of the density solve."),
+    Param::count("divergence_min_iterations", 1, 0, "Fewest iterations of the divergence solve."),
+    Param::count("divergence_max_iterations", 100, 0, "Most iterations of the divergence solve."),
+    Param::flag("divergence_solve", true, "Run the divergence-free solve."),
+    Param::flag("warm_start", true, "Start each solve from the last step's solution."),
+    Param::real(
+        "omega",
+        "1",
+        Range::open_closed(0.0, 1.5),
+        "Relaxation ω of the one-sided Jacobi update. 1 as in SPlisHSPlasH; above 1 converges in fewer iterations but leaves the fluid slightly over-pressured (livelier).",
+    )
+    .default(1.0),
+];
+
+pub const SPEC: MethodSpec = MethodSpec {
+    name: "dfsph",
+    doc: "Divergence-free SPH (Bender & Koschier 2015/2017): a divergence-free and a constant-density solve per step.",
+    params: PARAMS,
+};
+
+/// The divergence solve's report.
+pub const DIVERGENCE_REPORT: ReportSpec = ReportSpec {
+    key: "divergence",
+    label: "divergence solve",
+    short: "div",
+    error: ErrorKind::CompressionRate,
+};
+
+const REPORTS: &[ReportSpec] = &[DENSITY_REPORT, DIVERGENCE_REPORT];
+
+/// The registration of DFSPH.
+pub struct Method;
+
+impl PressureMethod for Method {
+    fn spec(&self) -> &'static MethodSpec {
+        &SPEC
+    }
+
+    fn kind(&self) -> PressureKind {
+        PressureKind::Implicit
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        REPORTS
+    }
+
+    fn fields(&self) -> &'static [crate::field::FieldSpec] {
+        &[DENSITY_PRESSURE]
+    }
+
+    fn build(&self, a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
+        let (min, max) = a.iterations("min_iterations", "max_iterations")?;
+        let (dmin, dmax) =
+            a.iterations("divergence_min_iterations", "divergence_max_iterations")?;
+        Ok(Box::new(Dfsph {
+            max_density_error: (0.01 * a.real("max_density_error")) as Real,
+            max_divergence_error: 0.01 * a.real("max_divergence_error") as Real,
+            min_iterations: min,
+            max_iterations: max,
+            divergence_min_iterations: dmin,
+            divergence_max_iterations: dmax,
+            divergence_solve: a.flag("divergence_solve"),
+            warm_start: a.flag("warm_start"),
+            omega: a.real("omega") as Real,
+            ..Dfsph::default()
+        }))
+    }
+}
+
+#[derive(Clone)]
 pub struct Dfsph {
     /// Largest mean compression after the density solve, as a fraction of ρ₀ (1e-4 = 0.01 %).
     pub max_density_error: Real,
@@ -29,6 +119,11 @@ pub struct Dfsph {
     pub warm_start: bool,
     /// Relaxation of the one-sided Jacobi update (1 as in SPlisHSPlasH).
     pub omega: Real,
+    sys: PressureSystem,
+    /// Last density-solve pressure per particle (Pa), the warm start of the next.
+    density_warm_start: Vec<Real>,
+    /// Last divergence-solve pressure times Δt per particle (Pa s).
+    divergence_warm_start: Vec<Real>,
 }
 
 impl Default for Dfsph {
@@ -43,6 +138,9 @@ impl Default for Dfsph {
             divergence_solve: true,
             warm_start: true,
             omega: DEFAULT_OMEGA,
+            sys: PressureSystem::default(),
+            density_warm_start: Vec::new(),
+            divergence_warm_start: Vec::new(),
         }
     }
 }
@@ -67,19 +165,119 @@ const MIN_DIVERGENCE_NEIGHBORS: u32 = 20;
 const WARM_DENSITY: Real = 0.5;
 const WARM_DIVERGENCE: Real = 0.5;
 
+impl Stage for Dfsph {
+    fn name(&self) -> &'static str {
+        "dfsph"
+    }
+
+    fn permute(&mut self, perm: &[u32], _: &Particles) {
+        permute_state(&mut self.density_warm_start, perm);
+        permute_state(&mut self.divergence_warm_start, perm);
+    }
+
+    fn retain(&mut self, keep: &[bool], _: &Particles) {
+        retain_state(&mut self.density_warm_start, keep);
+        retain_state(&mut self.divergence_warm_start, keep);
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        // The system at ≈ 40 neighbours, and two warm starts.
+        p.len() * (PressureSystem::bytes_per_particle(40) + 2 * std::mem::size_of::<Real>())
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        REPORTS
+    }
+
+    fn fields(&self) -> &'static [crate::field::FieldSpec] {
+        &[DENSITY_PRESSURE]
+    }
+
+    fn field(&self, name: &str, p: &Particles) -> Option<crate::field::FieldValues> {
+        (name == DENSITY_PRESSURE.name).then(|| {
+            let mut v = self.density_warm_start.clone();
+            v.resize(p.len(), 0.0);
+            crate::field::FieldValues::Scalar(v)
+        })
+    }
+}
+
+impl PressureSolver for Dfsph {
+    fn kind(&self) -> PressureKind {
+        PressureKind::Implicit
+    }
+
+    fn density_tolerance(&self) -> Option<Real> {
+        Some(self.max_density_error)
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "dfsph (density error ≤ {} %, divergence error ≤ {} %/s, {}–{} iterations)",
+            100.0 * self.max_density_error,
+            100.0 * self.max_divergence_error,
+            self.min_iterations,
+            self.max_iterations
+        )
+    }
+
+    fn prepare(
+        &mut self,
+        ctx: &StepContext,
+        p: &Particles,
+        couplings: &mut Couplings,
+        run: &mut StageRun,
+    ) {
+        self.density_warm_start.resize(p.len(), 0.0);
+        self.divergence_warm_start.resize(p.len(), 0.0);
+        let sys = &mut self.sys;
+        run.profile
+            .time("pressure/factors", || sys.build(ctx, p, couplings));
+    }
+
+    fn correct_divergence(
+        &mut self,
+        ctx: &StepContext,
+        p: &mut Particles,
+        couplings: &mut Couplings,
+        run: &mut StageRun,
+    ) {
+        if self.divergence_solve {
+            let report = run.profile.time("pressure/divergence solve", || {
+                self.divergence(ctx, p, couplings)
+            });
+            run.stats.add(&DIVERGENCE_REPORT, report);
+        }
+    }
+
+    fn advance(
+        &mut self,
+        ctx: &StepContext,
+        p: &mut Particles,
+        couplings: &mut Couplings,
+        run: &mut StageRun,
+    ) {
+        run.profile
+            .time("integrate", || advance_velocity(p, ctx.dt));
+        let report = run
+            .profile
+            .time("pressure/density solve", || self.density(ctx, p, couplings));
+        run.stats.add(&DENSITY_REPORT, report);
+    }
+}
+
 impl Dfsph {
     /// Make the current velocities divergence-free where the fluid would compress:
     /// L q = −max(D(v), 0), q = p Δt, Δv = G(q).
-    pub fn correct_divergence(
-        &self,
-        sys: &mut PressureSystem,
+    fn divergence(
+        &mut self,
+        ctx: &StepContext,
         p: &mut Particles,
-        ff: &NeighborList,
-        fb: &NeighborList,
-        material_count: usize,
-    ) -> SolveReport {
+        couplings: &mut Couplings,
+    ) -> crate::report::SolveReport {
+        let sys = &mut self.sys;
         let count = std::mem::take(&mut sys.neighbor_count);
-        sys.set_source(ff, &p.v, |i, d| {
+        sys.set_source(ctx.neighbors, &p.v, |i, d| {
             if count[i] < MIN_DIVERGENCE_NEIGHBORS {
                 0.0
             } else {
@@ -94,7 +292,7 @@ impl Dfsph {
         };
         // The buffers trade places: last step's solution is read, the new one written into the
         // system's spare vector, and the old one becomes the spare.
-        let previous = std::mem::take(&mut p.divergence_warm_start);
+        let previous = std::mem::take(&mut self.divergence_warm_start);
         let mut q = std::mem::take(&mut sys.unknown);
         sys.warm_start(&previous, warm, &mut q);
         let js = JacobiSettings {
@@ -104,63 +302,60 @@ impl Dfsph {
             omega: self.omega,
             one_sided: true,
         };
-        let report = sys.solve(ff, fb, &p.material, material_count, &mut q, js);
+        let report = sys.solve(ctx, &p.material, &mut q, js, couplings);
         p.v.par_iter_mut()
             .with_min_len(CHUNK)
             .zip(sys.accel.par_iter())
             .for_each(|(v, a)| *v += *a);
-        p.divergence_warm_start = q;
+        self.divergence_warm_start = q;
         sys.unknown = previous;
         report
     }
 
     /// The constant-density solve on the predicted velocities in `p.v`.
-    pub fn correct_density(
-        &self,
-        sys: &mut PressureSystem,
+    fn density(
+        &mut self,
+        ctx: &StepContext,
         p: &mut Particles,
-        ff: &NeighborList,
-        fb: &NeighborList,
-        material_count: usize,
-        dt: Real,
-    ) -> SolveReport {
-        let js = JacobiSettings {
-            tolerance: self.max_density_error,
-            min_iterations: self.min_iterations,
-            max_iterations: self.max_iterations,
-            omega: self.omega,
-            one_sided: true,
-        };
-        let warm = if self.warm_start { WARM_DENSITY } else { 0.0 };
-        // Compression only at the free surface (the particles the divergence solve leaves out
-        // for their deficient neighbourhoods): the surface layer then does not sink into the
-        // layer below until it reads ρ₀, and the third layer of a resting column reads 2.5 %
-        // below ρ₀ g (H − y) instead of 3.9 %. Everywhere, with the one-sided update, the column
-        // lost its interior (layers at 0.8 ρ₀, kinetic energy ×10).
-        let report = correct_density(
-            sys,
-            p,
-            ff,
-            fb,
-            material_count,
-            dt,
-            js,
-            warm,
+        couplings: &mut Couplings,
+    ) -> crate::report::SolveReport {
+        let how = DensitySolve {
+            jacobi: JacobiSettings {
+                tolerance: self.max_density_error,
+                min_iterations: self.min_iterations,
+                max_iterations: self.max_iterations,
+                omega: self.omega,
+                one_sided: true,
+            },
+            warm: if self.warm_start { WARM_DENSITY } else { 0.0 },
             // Every row warm-started: starting only the compressed ones (SPlisHSPlasH's rule, as
             // IISPH does) left the resting column 4-6 % below hydrostatic in every layer.
-            false,
-            CompressionOnly::Deficient(MIN_DIVERGENCE_NEIGHBORS),
+            warm_compressed_only: false,
+            // Compression only at the free surface (the particles the divergence solve leaves
+            // out for their deficient neighbourhoods): the surface layer then does not sink into
+            // the layer below until it reads ρ₀, and the third layer of a resting column reads
+            // 2.5 % below ρ₀ g (H − y) instead of 3.9 %. Everywhere, with the one-sided update,
+            // the column lost its interior (layers at 0.8 ρ₀, kinetic energy ×10).
+            compression_only: CompressionOnly::Deficient(MIN_DIVERGENCE_NEIGHBORS),
+        };
+        let report = correct_density(
+            &mut self.sys,
+            ctx,
+            p,
+            &mut self.density_warm_start,
+            couplings,
+            how,
         );
         // The pressure that acted over the step is both solves' together: the divergence solve
         // changed the velocities by G(q) at the start of the step, the same change as a pressure
         // q/Δt over it. A column at rest shares its weight between the two; the density solve's
         // pressure alone read 1 % low in the third layer under the surface (issue #3).
         if self.divergence_solve {
-            let inv_dt = 1.0 / dt;
+            let inv_dt = 1.0 / ctx.dt;
             p.pressure
                 .par_iter_mut()
                 .with_min_len(CHUNK)
-                .zip(p.divergence_warm_start.par_iter())
+                .zip(self.divergence_warm_start.par_iter())
                 .for_each(|(pr, &q)| *pr += q * inv_dt);
         }
         report

@@ -2,18 +2,87 @@
 //! predicted advection, relaxed Jacobi with ω = ½ and the diagonal a_ii (METHODS.md §6.4).
 //!
 //! Ihmsen's Σ_j a_ij p_j, evaluated through d_ii and Σ_j d_ij p_j, is the product L p of the
-//! operator in `ppe.rs` (with the volume-form weights for several rest densities); its a_ii is
+//! operator in `system.rs` (with the volume-form weights for several rest densities); its a_ii is
 //! L_ii. We evaluate the product as two gathers over the cached pair gradients instead of the
 //! paper's per-particle displacement sums, which give the same numbers with one more pass.
 
-use crate::neighbors::NeighborList;
+use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
-use crate::pressure::ppe::{
-    correct_density, CompressionOnly, JacobiSettings, PressureSystem, SolveReport,
+use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
+use crate::pressure::{
+    advance_velocity, permute_state, retain_state, Couplings, PressureKind, PressureMethod,
+    PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
 };
+use crate::report::ReportSpec;
+use crate::stage::{Stage, StageRun, StepContext};
 use crate::Real;
 
-#[derive(Clone, Debug)]
+const PARAMS: &[Param] = &[
+    Param::real(
+        "max_density_error",
+        "%",
+        Range::PERCENT,
+        "Largest mean compression, in percent of the rest density. Every material must meet it.",
+    )
+    .default(0.01),
+    Param::count("min_iterations", 2, 0, "Fewest relaxed-Jacobi iterations."),
+    Param::count("max_iterations", 100, 0, "Most relaxed-Jacobi iterations."),
+    Param::real(
+        "omega",
+        "1",
+        Range::open_closed(0.0, 1.0),
+        "Relaxation ω of the Jacobi update (0.5 in the paper).",
+    )
+    .default(0.5),
+    Param::flag(
+        "warm_start",
+        true,
+        "Start from half of the last step's pressure, as in the paper.",
+    ),
+];
+
+pub const SPEC: MethodSpec = MethodSpec {
+    name: "iisph",
+    doc: "Implicit incompressible SPH (Ihmsen et al. 2014), relaxed Jacobi.",
+    params: PARAMS,
+};
+
+const REPORTS: &[ReportSpec] = &[DENSITY_REPORT];
+
+/// The registration of IISPH.
+pub struct Method;
+
+impl PressureMethod for Method {
+    fn spec(&self) -> &'static MethodSpec {
+        &SPEC
+    }
+
+    fn kind(&self) -> PressureKind {
+        PressureKind::Implicit
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        REPORTS
+    }
+
+    fn fields(&self) -> &'static [crate::field::FieldSpec] {
+        &[DENSITY_PRESSURE]
+    }
+
+    fn build(&self, a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
+        let (min, max) = a.iterations("min_iterations", "max_iterations")?;
+        Ok(Box::new(Iisph {
+            max_density_error: (0.01 * a.real("max_density_error")) as Real,
+            min_iterations: min,
+            max_iterations: max,
+            omega: a.real("omega") as Real,
+            warm_start: a.flag("warm_start"),
+            ..Iisph::default()
+        }))
+    }
+}
+
+#[derive(Clone)]
 pub struct Iisph {
     /// Largest mean compression, as a fraction of ρ₀ (1e-4 = 0.01 %).
     pub max_density_error: Real,
@@ -24,6 +93,9 @@ pub struct Iisph {
     /// Start from ½ of the last step's pressure (Δt-free units) as in the paper, where the
     /// prediction compresses.
     pub warm_start: bool,
+    sys: PressureSystem,
+    /// Last pressure per particle (Pa), the warm start of the next solve.
+    warm_pressure: Vec<Real>,
 }
 
 impl Default for Iisph {
@@ -34,49 +106,113 @@ impl Default for Iisph {
             max_iterations: 100,
             omega: 0.5,
             warm_start: true,
+            sys: PressureSystem::default(),
+            warm_pressure: Vec::new(),
         }
     }
 }
 
-impl Iisph {
-    /// Solve for pressure on the predicted velocities in `p.v` and correct them.
-    pub fn solve(
-        &self,
-        sys: &mut PressureSystem,
+impl Stage for Iisph {
+    fn name(&self) -> &'static str {
+        "iisph"
+    }
+
+    fn permute(&mut self, perm: &[u32], _: &Particles) {
+        permute_state(&mut self.warm_pressure, perm);
+    }
+
+    fn retain(&mut self, keep: &[bool], _: &Particles) {
+        retain_state(&mut self.warm_pressure, keep);
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        p.len() * (PressureSystem::bytes_per_particle(40) + std::mem::size_of::<Real>())
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        REPORTS
+    }
+
+    fn fields(&self) -> &'static [crate::field::FieldSpec] {
+        &[DENSITY_PRESSURE]
+    }
+
+    fn field(&self, name: &str, p: &Particles) -> Option<crate::field::FieldValues> {
+        (name == DENSITY_PRESSURE.name).then(|| {
+            let mut v = self.warm_pressure.clone();
+            v.resize(p.len(), 0.0);
+            crate::field::FieldValues::Scalar(v)
+        })
+    }
+}
+
+impl PressureSolver for Iisph {
+    fn kind(&self) -> PressureKind {
+        PressureKind::Implicit
+    }
+
+    fn density_tolerance(&self) -> Option<Real> {
+        Some(self.max_density_error)
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "iisph (density error ≤ {} %, ω = {}, {}–{} iterations)",
+            100.0 * self.max_density_error,
+            self.omega,
+            self.min_iterations,
+            self.max_iterations
+        )
+    }
+
+    fn prepare(
+        &mut self,
+        ctx: &StepContext,
+        p: &Particles,
+        couplings: &mut Couplings,
+        run: &mut StageRun,
+    ) {
+        self.warm_pressure.resize(p.len(), 0.0);
+        let sys = &mut self.sys;
+        run.profile
+            .time("pressure/factors", || sys.build(ctx, p, couplings));
+    }
+
+    /// Solve for pressure on the predicted velocities and correct them.
+    fn advance(
+        &mut self,
+        ctx: &StepContext,
         p: &mut Particles,
-        ff: &NeighborList,
-        fb: &NeighborList,
-        material_count: usize,
-        dt: Real,
-    ) -> SolveReport {
-        let js = JacobiSettings {
-            tolerance: self.max_density_error,
-            min_iterations: self.min_iterations,
-            max_iterations: self.max_iterations,
-            omega: self.omega,
-            one_sided: false,
-        };
-        let warm = if self.warm_start { 0.5 } else { 0.0 };
-        // Source 1 − ρ̃* for compression only (METHODS.md §6.4): a particle below rest density
-        // does not lend its deficit. With the full source the third layer under the free surface
-        // of a resting column read 5 % below ρ₀ g (H − y) (the surface layer compresses into the
-        // deficit below it), with compression only 2.5 % above; at the surface particles alone
-        // (as DFSPH) 2.7 % below.
-        correct_density(
-            sys,
-            p,
-            ff,
-            fb,
-            material_count,
-            dt,
-            js,
-            warm,
+        couplings: &mut Couplings,
+        run: &mut StageRun,
+    ) {
+        run.profile
+            .time("integrate", || advance_velocity(p, ctx.dt));
+        let how = DensitySolve {
+            jacobi: JacobiSettings {
+                tolerance: self.max_density_error,
+                min_iterations: self.min_iterations,
+                max_iterations: self.max_iterations,
+                omega: self.omega,
+                one_sided: false,
+            },
+            warm: if self.warm_start { 0.5 } else { 0.0 },
             // Only rows that the prediction compresses start from the last pressure (the others
             // from zero), as SPlisHSPlasH's warm start: a row whose clamped source says "not
             // compressed" then brings no stale pressure into the solve. Resting column:
             // worst layer 0.82 % instead of 1.24 %; dam-break front 8.9 % instead of 9.1 %.
-            true,
-            CompressionOnly::Everywhere,
-        )
+            warm_compressed_only: true,
+            // Source 1 − ρ̃* for compression only (METHODS.md §6.4): a particle below rest
+            // density does not lend its deficit. With the full source the third layer under the
+            // free surface of a resting column read 5 % below ρ₀ g (H − y) (the surface layer
+            // compresses into the deficit below it), with compression only 2.5 % above; at the
+            // surface particles alone (as DFSPH) 2.7 % below.
+            compression_only: CompressionOnly::Everywhere,
+        };
+        let (sys, warm) = (&mut self.sys, &mut self.warm_pressure);
+        let report = run.profile.time("pressure/density solve", || {
+            correct_density(sys, ctx, p, warm, couplings, how)
+        });
+        run.stats.add(&DENSITY_REPORT, report);
     }
 }

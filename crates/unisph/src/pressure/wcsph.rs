@@ -3,14 +3,64 @@
 
 use rayon::prelude::*;
 
-use crate::boundary::BoundarySet;
 use crate::kernel::Kernel;
-use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
+use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
-use crate::periodic::Periodic;
+use crate::pressure::{
+    advance_velocity, Couplings, PressureKind, PressureMethod, PressureSolver, SceneInfo,
+};
+use crate::report::ReportSpec;
+use crate::stage::{LimitContext, Stage, StageRun, StepContext};
 use crate::timestep::Limit;
 use crate::Real;
+
+const PARAMS: &[Param] = &[
+    Param::real(
+        "speed_of_sound",
+        "m/s",
+        Range::POSITIVE,
+        "Numerical speed of sound c_s. Default 10 × (√(2 |g| H) + max initial speed), H the fluid's initial height along gravity, which keeps density errors near 1 %.",
+    )
+    .derived(),
+    Param::real("exponent", "1", Range::open_closed(0.0, 10.0), "Tait exponent γ.").default(7.0),
+];
+
+pub const SPEC: MethodSpec = MethodSpec {
+    name: "wcsph",
+    doc: "Weakly compressible SPH (Becker & Teschner 2007), Tait equation of state.",
+    params: PARAMS,
+};
+
+/// The registration of WCSPH.
+pub struct Method;
+
+impl PressureMethod for Method {
+    fn spec(&self) -> &'static MethodSpec {
+        &SPEC
+    }
+
+    fn kind(&self) -> PressureKind {
+        PressureKind::Explicit
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[]
+    }
+
+    fn build(&self, a: &Args, scene: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
+        let c = match a.optional("speed_of_sound") {
+            Some(c) => c,
+            None => (10.0
+                * ((2.0 * scene.gravity * scene.fluid_height).sqrt() + scene.max_initial_speed))
+                .max(1.0),
+        };
+        Ok(Box::new(Wcsph {
+            speed_of_sound: c as Real,
+            exponent: a.real("exponent") as Real,
+        }))
+    }
+}
 
 #[derive(Clone, Debug)]
 pub struct Wcsph {
@@ -40,17 +90,14 @@ impl Wcsph {
     /// ρ_i g·(x_b − x_i) (the static-wall case of Adami, Hu & Adams 2012). Pure mirroring gives the
     /// wall layer no pressure gradient from below, and a resting column then sits 5–9 % above
     /// ρ g (H − y); with the hydrostatic term the deviation drops to 2–4 % (tests/wcsph.rs).
-    #[allow(clippy::too_many_arguments)]
-    pub fn accelerate<K: Kernel>(
-        &self,
-        k: &K,
-        p: &mut Particles,
-        ff: &NeighborList,
-        fb: &NeighborList,
-        b: &BoundarySet,
-        gravity: crate::Vec3,
-        per: &Periodic,
-    ) {
+    pub fn accelerate<K: Kernel>(&self, k: &K, ctx: &StepContext, p: &mut Particles) {
+        let (ff, fb, b, per, gravity) = (
+            ctx.neighbors,
+            ctx.boundary_neighbors,
+            ctx.boundary,
+            ctx.periodic,
+            ctx.gravity,
+        );
         let (x, m, rho, pr, rho0) = (&p.x, &p.mass, &p.density, &p.pressure, &p.rest_density);
         // p/ρ² once per particle rather than once per pair.
         let ratio: Vec<Real> = pr
@@ -79,12 +126,52 @@ impl Wcsph {
                 *a += acc;
             });
     }
+}
+
+impl Stage for Wcsph {
+    fn name(&self) -> &'static str {
+        "wcsph"
+    }
 
     /// Acoustic limit Δt ≤ λ h̃/(c_s + v_max), with h̃ = h/2 the smoothing length.
-    pub fn time_step_limit(&self, cfl: Real, support: Real, v_max: Real) -> Limit {
-        Limit {
-            dt: cfl * 0.5 * support / (self.speed_of_sound + v_max),
+    fn time_step_limit(&self, ctx: &LimitContext) -> Option<Limit> {
+        Some(Limit {
+            dt: ctx.cfl * 0.5 * ctx.support / (self.speed_of_sound + ctx.v_max),
             reason: "WCSPH acoustic CFL",
-        }
+        })
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        // p/ρ² per particle while the force is summed.
+        p.len() * std::mem::size_of::<Real>()
+    }
+}
+
+impl PressureSolver for Wcsph {
+    fn kind(&self) -> PressureKind {
+        PressureKind::Explicit
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "wcsph (speed of sound {:.3} m/s, exponent {})",
+            self.speed_of_sound, self.exponent
+        )
+    }
+
+    /// Pressure from the state equation, its force added to the accelerations, then v += Δt a.
+    fn advance(
+        &mut self,
+        ctx: &StepContext,
+        p: &mut Particles,
+        _couplings: &mut Couplings,
+        run: &mut StageRun,
+    ) {
+        run.profile.time("pressure/state equation and force", || {
+            self.update_pressure(p);
+            crate::with_kernel!(ctx.kernel, ctx.support, |k| self.accelerate(k, ctx, p));
+        });
+        run.profile
+            .time("integrate", || advance_velocity(p, ctx.dt));
     }
 }

@@ -1,4 +1,8 @@
-//! Viscosity and velocity filters.
+//! Viscosity and velocity filters. Every viscosity is dynamic (Pa·s) in scenes.
+//!
+//! The methods of the `viscosity` slot of a material: `standard` and `muller2003` (explicit,
+//! `standard.rs`), `weiler2018`, `takahashi2015` and `peer2015` (implicit velocity solves, one
+//! file each). XSPH (`xsph.rs`) is a velocity filter every material may ask for.
 
 pub mod peer2015;
 pub mod standard;
@@ -10,39 +14,121 @@ pub use peer2015::Peer2015;
 pub use takahashi2015::Takahashi2015;
 pub use weiler2018::Weiler2018;
 
-use crate::boundary::BoundarySet;
 use crate::kernel::Kernel;
 use crate::linsolve::CgSettings;
 use crate::neighbors::NeighborList;
+use crate::params::{Param, Range};
 use crate::particles::Particles;
-use crate::periodic::Periodic;
-use crate::pressure::SolveReport;
-use crate::Real;
+use crate::report::{ErrorKind, ReportSpec};
+use crate::stage::SlotSpec;
+use crate::{Real, Vec3};
 
-/// Each material's parameters for one method (`pick` returns them for that method's variant).
-pub(crate) fn per_material<T>(
-    methods: &[ViscosityMethod],
-    pick: impl Fn(&ViscosityMethod) -> Option<T>,
-) -> Vec<Option<T>> {
-    methods.iter().map(pick).collect()
+/// The `viscosity` slot of a material.
+pub const SLOT: SlotSpec = SlotSpec {
+    key: "viscosity",
+    doc: "Viscosity model, picked by `method`. Default none.",
+    solid: false,
+};
+
+/// The implicit methods' solve, one report for all of them.
+pub const REPORT: ReportSpec = ReportSpec {
+    key: "viscosity",
+    label: "viscosity solve (CG)",
+    short: "viscous CG",
+    error: ErrorKind::Residual,
+};
+
+/// The CG stopping rule every implicit method declares.
+pub(crate) const TOLERANCE: Param = Param::real(
+    "tolerance",
+    "1",
+    Range::TOLERANCE,
+    "CG stops when the residual is below this fraction of the right-hand side M v*.",
+)
+.default(1e-3);
+pub(crate) const MAX_ITERATIONS: Param =
+    Param::count("max_iterations", 100, 1, "Most CG iterations per step.");
+
+/// The particles of the materials a method serves, in particle order, and each particle's index
+/// among them (`u32::MAX` for the others).
+#[derive(Default, Clone, Debug)]
+pub(crate) struct Members {
+    pub members: Vec<u32>,
+    pub local: Vec<u32>,
 }
 
-/// The particles whose material `uses` a method, in particle order, into `members`, and each
-/// particle's index among them into `local` (`u32::MAX` for the others). False if there are none.
-pub(crate) fn collect_members(
-    material: &[u16],
-    uses: impl Fn(usize) -> bool,
-    members: &mut Vec<u32>,
-    local: &mut Vec<u32>,
-) -> bool {
-    members.clear();
-    members.extend((0..material.len() as u32).filter(|&i| uses(material[i as usize] as usize)));
-    local.clear();
-    local.resize(material.len(), u32::MAX);
-    for (l, &i) in members.iter().enumerate() {
-        local[i as usize] = l as u32;
+impl Members {
+    /// Collect the particles whose material `uses`; false if there are none.
+    pub fn collect(&mut self, material: &[u16], uses: impl Fn(usize) -> bool) -> bool {
+        self.members.clear();
+        self.members
+            .extend((0..material.len() as u32).filter(|&i| uses(material[i as usize] as usize)));
+        self.local.clear();
+        self.local.resize(material.len(), u32::MAX);
+        for (l, &i) in self.members.iter().enumerate() {
+            self.local[i as usize] = l as u32;
+        }
+        !self.members.is_empty()
     }
-    !members.is_empty()
+
+    pub fn len(&self) -> usize {
+        self.members.len()
+    }
+}
+
+/// A warm start kept per member (particles of other materials pay nothing for it), which follows
+/// the particles through reorders.
+#[derive(Default, Clone, Debug)]
+pub(crate) struct MemberState {
+    pub values: Vec<Vec3>,
+}
+
+impl MemberState {
+    /// After the particles were reordered by `perm` (`p` reordered): the values in the new
+    /// member order, and `members` rebuilt for it.
+    pub fn permute(
+        &mut self,
+        members: &mut Members,
+        perm: &[u32],
+        p: &Particles,
+        uses: impl Fn(usize) -> bool,
+    ) {
+        if self.values.is_empty() || members.local.len() != perm.len() {
+            return;
+        }
+        let old_local = std::mem::take(&mut members.local);
+        let old: Vec<Vec3> = std::mem::take(&mut self.values);
+        members.collect(&p.material, uses);
+        self.values = members
+            .members
+            .iter()
+            .map(|&i| old[old_local[perm[i as usize] as usize] as usize])
+            .collect();
+    }
+
+    /// After the particles with `keep[i]` were kept: the values of the kept members.
+    pub fn retain(
+        &mut self,
+        members: &mut Members,
+        keep: &[bool],
+        p: &Particles,
+        uses: impl Fn(usize) -> bool,
+    ) {
+        if self.values.is_empty() || members.local.len() != keep.len() {
+            return;
+        }
+        let old = std::mem::take(&mut self.values);
+        self.values = (0..keep.len())
+            .filter(|&i| keep[i] && members.local[i] != u32::MAX)
+            .map(|i| old[members.local[i] as usize])
+            .collect();
+        members.collect(&p.material, uses);
+    }
+
+    /// One value per member, zero for new ones.
+    pub fn fit(&mut self, n: usize) {
+        self.values.resize(n, Vec3::ZERO);
+    }
 }
 
 /// The same-material neighbour pairs of `members` as compressed rows: `offsets` (one more than
@@ -112,39 +198,10 @@ pub(crate) fn cg_settings<T>(
     }
 }
 
-/// Scratch of the implicit viscosity solves, kept between steps for the allocations.
-#[derive(Default, Clone, Debug)]
-pub struct ImplicitSystems {
-    weiler: weiler2018::ViscositySystem,
-    takahashi: takahashi2015::TakahashiSystem,
-    peer: peer2015::PeerSystem,
-}
-
-/// Run every implicit viscosity method some material uses, for a step of `dt` (each replaces or
-/// adds to the accelerations of its own materials' particles, see the methods); the report
-/// merges theirs (most iterations, largest residual). None if no material uses one.
-#[allow(clippy::too_many_arguments)]
-pub fn solve_implicit<K: Kernel>(
-    k: &K,
-    methods: &[ViscosityMethod],
-    p: &mut Particles,
-    ff: &NeighborList,
-    fb: &NeighborList,
-    b: &BoundarySet,
-    per: &Periodic,
-    c: Real,
-    dt: Real,
-    sys: &mut ImplicitSystems,
-) -> Option<SolveReport> {
-    let reports = [
-        weiler2018::solve(k, methods, p, ff, fb, b, per, c, dt, &mut sys.weiler),
-        takahashi2015::solve(k, methods, p, ff, fb, b, per, c, dt, &mut sys.takahashi),
-        peer2015::solve(k, methods, p, ff, fb, b, per, dt, &mut sys.peer),
-    ];
-    reports
-        .into_iter()
-        .flatten()
-        .fold(None, crate::elasticity::merge)
+/// Material `index`'s parameters in a per-material table of `count` materials.
+pub(crate) fn set_material<T>(table: &mut Vec<Option<T>>, count: usize, index: u16, value: T) {
+    table.resize_with(count, || None);
+    table[index as usize] = Some(value);
 }
 
 /// The constant C of the Morris-type Laplacian a_i = C ν Σ_j V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²)
@@ -198,70 +255,31 @@ pub fn laplacian_coefficient<K: Kernel>(k: &K, d: Real) -> Real {
     }
 }
 
-/// A material's viscosity model.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum ViscosityMethod {
-    /// No explicit viscosity.
-    None,
-    /// Morris-type Laplacian with kinematic viscosity ν (m²/s) and wall viscosity ν_b (m²/s); the
-    /// "standard" of SPlisHSPlasH, conserving momentum (METHODS.md §7.1).
-    Standard {
-        nu: crate::Real,
-        boundary_nu: crate::Real,
-    },
-    /// Müller et al. 2003: μ Σ_j m_j (v_j − v_i)/ρ_j ∇²W_visc, with ν = μ/ρ₀ (m²/s).
-    Muller2003 { nu: crate::Real },
-    /// Weiler et al. 2018: the standard Laplacian, implicit, with dynamic viscosity (Pa·s); no
-    /// time-step limit (METHODS.md §7.6).
-    Weiler2018(Weiler2018),
-    /// Takahashi et al. 2015: the stress of the velocity gradient, implicit, with dynamic
-    /// viscosity (Pa·s); no time-step limit (METHODS.md §7.5).
-    Takahashi2015(Takahashi2015),
-    /// Peer et al. 2015: velocity-gradient reduction by a fraction ξ of the shear per step
-    /// (dimensionless); implicit, no time-step limit (METHODS.md §7.4).
-    Peer2015(Peer2015),
-}
-
-impl ViscosityMethod {
-    /// Solved implicitly, before the pressure solve.
-    pub fn is_implicit(&self) -> bool {
-        matches!(
-            self,
-            ViscosityMethod::Weiler2018(_)
-                | ViscosityMethod::Takahashi2015(_)
-                | ViscosityMethod::Peer2015(_)
-        )
-    }
-
-    /// Largest kinematic viscosity this model applies explicitly (m²/s), for the explicit Δt
-    /// limit; 0 for the implicit models.
-    pub fn max_nu(&self) -> crate::Real {
-        match *self {
-            ViscosityMethod::None
-            | ViscosityMethod::Weiler2018(_)
-            | ViscosityMethod::Takahashi2015(_)
-            | ViscosityMethod::Peer2015(_) => 0.0,
-            ViscosityMethod::Standard { nu, boundary_nu } => nu.max(boundary_nu),
-            ViscosityMethod::Muller2003 { nu } => nu,
-        }
-    }
-}
-
 /// A jittered block of fluid for the implicit methods' unit tests.
 #[cfg(test)]
 pub(crate) mod testing {
-    use super::ViscosityMethod;
     use crate::boundary::BoundarySet;
-    use crate::kernel::{CubicSpline, Kernel};
+    use crate::elasticity::Solids;
+    use crate::kernel::{CubicSpline, Kernel, KernelKind};
     use crate::neighbors::{CellGrid, NeighborList};
+    use crate::params::{Args, RawValue};
     use crate::particles::Particles;
     use crate::periodic::Periodic;
+    use crate::profile::Profile;
+    use crate::report::StepStats;
+    use crate::stage::{
+        Material, MaterialInfo, MaterialMethod, PipelineBuilder, Setup, StageRun, StepContext,
+    };
     use crate::{Mat3, Real, Vec3};
 
     /// A jittered 6³ lattice of fluid (d = 0.1 m, 1000 kg/m³) with a shearing, spinning velocity
-    /// field, no walls: one implicit step of `method` over `dt`. Returns the particles before,
-    /// and after with v = v + Δt a.
-    pub(crate) fn step(method: ViscosityMethod, dt: Real) -> (Particles, Particles) {
+    /// field, no walls: one implicit step of `method` with `params` over `dt`. Returns the
+    /// particles before, and after with v = v + Δt a.
+    pub(crate) fn step(
+        method: &dyn MaterialMethod,
+        params: &[(&str, f64)],
+        dt: Real,
+    ) -> (Particles, Particles) {
         let d = 0.1;
         let k = CubicSpline::new(2.0 * d);
         let mut p = Particles::default();
@@ -297,21 +315,60 @@ pub(crate) mod testing {
             offsets: vec![0; p.len() + 1],
             indices: vec![],
         };
-        let (b, per, methods) = (BoundarySet::default(), Periodic::none(), [method]);
-        let c = super::laplacian_coefficient(&k, d);
-        let report = super::solve_implicit(
-            &k,
-            &methods,
-            &mut p,
-            &ff,
-            &fb,
-            &b,
-            &per,
-            c,
+        let raw: Vec<(String, RawValue)> = params
+            .iter()
+            .map(|(k, v)| (k.to_string(), RawValue::Number(*v)))
+            .collect();
+        let args = Args::check(method.spec(), &raw).expect("valid parameters");
+        let install = method
+            .configure(
+                &args,
+                &MaterialInfo {
+                    name: "fluid",
+                    density: 1000.0,
+                },
+            )
+            .expect("valid parameters");
+        let materials = [Material {
+            name: "fluid".into(),
+            density: 1000.0,
+            xsph: 0.0,
+            solid: false,
+        }];
+        let (b, per, solids) = (BoundarySet::default(), Periodic::none(), Solids::default());
+        let setup = Setup {
+            kernel: KernelKind::CubicSpline,
+            support: k.support(),
+            spacing: d,
+            gravity: Vec3::ZERO,
+            periodic: &per,
+            materials: &materials,
+        };
+        let mut builder = PipelineBuilder::default();
+        install(&mut builder, &setup, 0);
+        let mut solves = builder.finish().solves;
+        let ctx = StepContext {
+            kernel: KernelKind::CubicSpline,
+            support: k.support(),
+            spacing: d,
+            gravity: Vec3::ZERO,
+            periodic: &per,
+            neighbors: &ff,
+            boundary: &b,
+            boundary_neighbors: &fb,
+            solids: &solids,
+            materials: &materials,
             dt,
-            &mut Default::default(),
-        )
-        .expect("an implicit material");
+        };
+        let (mut profile, mut stats) = (Profile::default(), StepStats::default());
+        let mut run = StageRun {
+            profile: &mut profile,
+            stats: &mut stats,
+        };
+        for s in &mut solves {
+            s.solve(&ctx, &mut p, &mut run);
+        }
+        let report = stats.solve("viscosity").expect("an implicit material");
         assert!(report.converged, "{report:?}");
         let mut after = p.clone();
         for i in 0..after.len() {

@@ -24,17 +24,37 @@
 
 use rayon::prelude::*;
 
-use crate::boundary::BoundarySet;
 use crate::elasticity::outer;
 use crate::kernel::Kernel;
 use crate::linsolve::{pcg, CgWorkspace};
-use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
+use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
-use crate::periodic::Periodic;
-use crate::pressure::SolveReport;
-use crate::viscosity::ViscosityMethod;
+use crate::report::{ReportSpec, SolveReport};
+use crate::stage::{
+    Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext, VelocitySolve,
+};
+use crate::viscosity::{
+    cg_settings, same_material_pairs, set_material, Members, MAX_ITERATIONS, REPORT, SLOT,
+    TOLERANCE,
+};
 use crate::{Mat3, Real, Vec3};
+
+pub const SPEC: MethodSpec = MethodSpec {
+    name: "peer2015",
+    doc: "Peer et al. 2015: removes a fraction of the shear per step (CG); not a Newtonian viscosity, and its parameter is dimensionless.",
+    params: &[
+        Param::real(
+            "shear_reduction",
+            "1",
+            Range::UNIT,
+            "ξ, the fraction of the shear removed per step (1 = as viscous as the method goes). The method has no viscosity coefficient: ξ is not a viscosity in Pa·s, and its effect depends on the step size.",
+        )
+        .noun("a fraction"),
+        TOLERANCE,
+        MAX_ITERATIONS,
+    ],
+};
 
 /// Parameters of one material.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -46,11 +66,83 @@ pub struct Peer2015 {
     pub max_iterations: u32,
 }
 
+/// The registration of Peer 2015.
+pub struct Method;
+
+impl MaterialMethod for Method {
+    fn slot(&self) -> &'static SlotSpec {
+        &SLOT
+    }
+
+    fn spec(&self) -> &'static MethodSpec {
+        &SPEC
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[REPORT]
+    }
+
+    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+        let params = Peer2015 {
+            shear_reduction: a.real("shear_reduction") as Real,
+            tolerance: a.real("tolerance") as Real,
+            max_iterations: a.count("max_iterations"),
+        };
+        Ok(Box::new(move |b, setup, index| {
+            let stage = b.solve(Peer2015Viscosity::default);
+            set_material(&mut stage.by_material, setup.materials.len(), index, params);
+        }))
+    }
+}
+
+/// The velocity filter of every Peer 2015 material.
+#[derive(Default, Clone, Debug)]
+pub struct Peer2015Viscosity {
+    by_material: Vec<Option<Peer2015>>,
+    members: Members,
+    sys: PeerSystem,
+}
+
+impl Stage for Peer2015Viscosity {
+    fn name(&self) -> &'static str {
+        "peer2015"
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        // ≈ 40 pairs of (index, m_j W_ij), a diagonal, a block and three vectors per member.
+        let (v, m, r) = (
+            std::mem::size_of::<Vec3>(),
+            std::mem::size_of::<Mat3>(),
+            std::mem::size_of::<Real>(),
+        );
+        let bm = &self.by_material;
+        let members = p
+            .material
+            .iter()
+            .filter(|&&m| bm.get(m as usize).is_some_and(Option::is_some))
+            .count();
+        members * (40 * (4 + r) + r + m + 3 * v + 8) + p.len() * 4
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[REPORT]
+    }
+}
+
+impl VelocitySolve for Peer2015Viscosity {
+    fn solve(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun) {
+        let report = run.profile.time("viscosity (implicit)", || {
+            crate::with_kernel!(ctx.kernel, ctx.support, |k| self.step(k, ctx, p))
+        });
+        if let Some(r) = report {
+            run.stats.add(&REPORT, r);
+        }
+    }
+}
+
 /// Per-step arrays, kept for their allocations.
 #[derive(Default, Clone, Debug)]
 pub struct PeerSystem {
-    members: Vec<u32>,
-    local: Vec<u32>,
     offsets: Vec<u32>,
     /// (local neighbour, m_j W_ij) per pair of same-material members.
     pairs: Vec<(u32, Real)>,
@@ -62,159 +154,160 @@ pub struct PeerSystem {
     cg: CgWorkspace,
 }
 
-/// Apply Peer 2015 to every material that uses it, for a step of `dt`: the filtered velocity
-/// change of their particles, (v_new − v)/Δt with v_new found from the step's starting velocity
-/// v, is added to their accelerations `p.a`.
-#[allow(clippy::too_many_arguments)]
-pub fn solve<K: Kernel>(
-    k: &K,
-    methods: &[ViscosityMethod],
-    p: &mut Particles,
-    ff: &NeighborList,
-    fb: &NeighborList,
-    b: &BoundarySet,
-    per: &Periodic,
-    dt: Real,
-    sys: &mut PeerSystem,
-) -> Option<SolveReport> {
-    let by_material = super::per_material(methods, |m| match m {
-        ViscosityMethod::Peer2015(t) => Some(*t),
-        _ => None,
-    });
-    if by_material.iter().all(Option::is_none) || dt <= 0.0 {
-        return None;
-    }
-    let mat = &p.material;
-    let uses = |m: usize| by_material[m].is_some();
-    if !super::collect_members(mat, uses, &mut sys.members, &mut sys.local) {
-        return None;
-    }
-    let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
-    let cg = super::cg_settings(&by_material, |t| (t.tolerance, t.max_iterations));
-    let (x, v, m, rho, rho0) = (&p.x, &p.v, &p.mass, &p.density, &p.rest_density);
-    let (members, local) = (&sys.members, &sys.local);
-    // The filter acts on the velocities the step starts from; this step's accelerations (gravity,
-    // explicit forces) are added after it, as in SPlisHSPlasH, so that a uniform acceleration
-    // is not filtered away.
-    let predicted = |i: usize| v[i];
-    let same = |i: usize, j: usize| mat[j] == mat[i];
+impl Peer2015Viscosity {
+    /// Apply Peer 2015 to every material that uses it, for a step of `ctx.dt`: the filtered
+    /// velocity change of their particles, (v_new − v)/Δt with v_new found from the step's
+    /// starting velocity v, is added to their accelerations `p.a`.
+    fn step<K: Kernel>(
+        &mut self,
+        k: &K,
+        ctx: &StepContext,
+        p: &mut Particles,
+    ) -> Option<SolveReport> {
+        let (ff, fb, b, per, dt) = (
+            ctx.neighbors,
+            ctx.boundary_neighbors,
+            ctx.boundary,
+            ctx.periodic,
+            ctx.dt,
+        );
+        let by_material = &self.by_material;
+        if by_material.iter().all(Option::is_none) || dt <= 0.0 {
+            return None;
+        }
+        let mat = &p.material;
+        let uses = |m: usize| by_material.get(m).is_some_and(Option::is_some);
+        if !self.members.collect(mat, uses) {
+            return None;
+        }
+        let sys = &mut self.sys;
+        let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
+        let cg = cg_settings(by_material, |t| (t.tolerance, t.max_iterations));
+        let (x, v, m, rho, rho0) = (&p.x, &p.v, &p.mass, &p.density, &p.rest_density);
+        let (members, local) = (&self.members.members, &self.members.local);
+        // The filter acts on the velocities the step starts from; this step's accelerations (gravity,
+        // explicit forces) are added after it, as in SPlisHSPlasH, so that a uniform acceleration
+        // is not filtered away.
+        let predicted = |i: usize| v[i];
+        let same = |i: usize, j: usize| mat[j] == mat[i];
 
-    // Target gradients from v*.
-    let target: Vec<Mat3> = members
-        .par_iter()
-        .with_min_len(CHUNK)
-        .map(|&i| {
-            let i = i as usize;
-            let vi = predicted(i);
-            let mut g = Mat3::ZERO;
-            for &j in ff.of(i) {
-                let j = j as usize;
-                if same(i, j) {
-                    g += outer(predicted(j) - vi, k.grad(per.delta(x[i], x[j])) * m[j]);
-                }
-            }
-            g *= 1.0 / rho[i];
-            let spin = (g - g.transpose()) * 0.5;
-            let expansion =
-                Mat3::from_diagonal(Vec3::splat((g.x_axis.x + g.y_axis.y + g.z_axis.z) / 3.0));
-            let shear = (g + g.transpose()) * 0.5 - expansion;
-            let keep_expansion = !(rho[i] < rho0[i] && expansion.x_axis.x > 0.0);
-            let xi = params(i).shear_reduction;
-            spin + shear * (1.0 - xi)
-                + if keep_expansion {
-                    expansion
-                } else {
-                    Mat3::ZERO
-                }
-        })
-        .collect();
-
-    super::same_material_pairs(
-        members,
-        mat,
-        ff,
-        &mut sys.offsets,
-        &mut sys.pairs,
-        |i, j| (local[j], m[j] * k.value(per.delta(x[i], x[j]))),
-    );
-    let (offsets, pairs) = (&sys.offsets, &sys.pairs);
-    let row = |l: usize| offsets[l] as usize..offsets[l + 1] as usize;
-    // Diagonal and right-hand side: Σ_j m_j W_ij ½(T_i + T_j) x_ij + Σ_b ρ₀V_b W_ib v_b.
-    let rows: Vec<(Real, Vec3)> = (0..members.len())
-        .into_par_iter()
-        .with_min_len(CHUNK)
-        .map(|l| {
-            let i = members[l] as usize;
-            let (mut diag, mut rhs) = (0.0, Vec3::ZERO);
-            for (&(jl, mw), &j) in pairs[row(l)]
-                .iter()
-                .zip(ff.of(i).iter().filter(|&&j| same(i, j as usize)))
-            {
-                diag += mw;
-                let t = (target[l] + target[jl as usize]) * 0.5;
-                rhs += t * per.delta(x[i], x[j as usize]) * mw;
-            }
-            for &bj in fb.of(i) {
-                let bj = bj as usize;
-                let mw = rho0[i] * b.volume[bj] * k.value(per.delta(x[i], b.x[bj]));
-                diag += mw;
-                rhs += b.velocity(bj) * mw;
-            }
-            (diag, rhs)
-        })
-        .collect();
-    sys.diagonal.clear();
-    sys.diagonal.extend(rows.iter().map(|r| r.0));
-    sys.rhs.clear();
-    sys.rhs.extend(rows.iter().map(|r| r.1));
-    sys.inverse_diagonal.clear();
-    sys.inverse_diagonal.extend(
-        sys.diagonal
-            .iter()
-            .map(|&d| Mat3::from_diagonal(Vec3::splat(if d > 0.0 { 1.0 / d } else { 0.0 }))),
-    );
-    sys.solution.clear();
-    sys.solution
-        .extend(members.iter().map(|&i| predicted(i as usize)));
-    let diagonal = &sys.diagonal;
-    let apply = |q: &[Vec3], y: &mut [Vec3]| {
-        y.par_iter_mut()
+        // Target gradients from v*.
+        let target: Vec<Mat3> = members
+            .par_iter()
             .with_min_len(CHUNK)
-            .enumerate()
-            .for_each(|(l, y)| {
-                let mut acc = q[l] * diagonal[l];
-                for &(j, mw) in &pairs[row(l)] {
-                    acc -= q[j as usize] * mw;
+            .map(|&i| {
+                let i = i as usize;
+                let vi = predicted(i);
+                let mut g = Mat3::ZERO;
+                for &j in ff.of(i) {
+                    let j = j as usize;
+                    if same(i, j) {
+                        g += outer(predicted(j) - vi, k.grad(per.delta(x[i], x[j])) * m[j]);
+                    }
                 }
-                *y = acc;
-            });
-    };
-    let report = pcg(
-        apply,
-        Some(&sys.inverse_diagonal),
-        &sys.rhs,
-        &mut sys.solution,
-        cg,
-        None,
-        &mut sys.cg,
-    );
-    // A particle with no neighbour at all (an empty row) keeps v*.
-    let new: Vec<Vec3> = members
-        .iter()
-        .enumerate()
-        .map(|(l, &i)| {
-            if sys.diagonal[l] > 0.0 {
-                sys.solution[l]
-            } else {
-                predicted(i as usize)
-            }
-        })
-        .collect();
-    for (&i, new) in sys.members.iter().zip(new) {
-        let i = i as usize;
-        p.a[i] += (new - p.v[i]) / dt;
+                g *= 1.0 / rho[i];
+                let spin = (g - g.transpose()) * 0.5;
+                let expansion =
+                    Mat3::from_diagonal(Vec3::splat((g.x_axis.x + g.y_axis.y + g.z_axis.z) / 3.0));
+                let shear = (g + g.transpose()) * 0.5 - expansion;
+                let keep_expansion = !(rho[i] < rho0[i] && expansion.x_axis.x > 0.0);
+                let xi = params(i).shear_reduction;
+                spin + shear * (1.0 - xi)
+                    + if keep_expansion {
+                        expansion
+                    } else {
+                        Mat3::ZERO
+                    }
+            })
+            .collect();
+
+        same_material_pairs(
+            members,
+            mat,
+            ff,
+            &mut sys.offsets,
+            &mut sys.pairs,
+            |i, j| (local[j], m[j] * k.value(per.delta(x[i], x[j]))),
+        );
+        let (offsets, pairs) = (&sys.offsets, &sys.pairs);
+        let row = |l: usize| offsets[l] as usize..offsets[l + 1] as usize;
+        // Diagonal and right-hand side: Σ_j m_j W_ij ½(T_i + T_j) x_ij + Σ_b ρ₀V_b W_ib v_b.
+        let rows: Vec<(Real, Vec3)> = (0..members.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|l| {
+                let i = members[l] as usize;
+                let (mut diag, mut rhs) = (0.0, Vec3::ZERO);
+                for (&(jl, mw), &j) in pairs[row(l)]
+                    .iter()
+                    .zip(ff.of(i).iter().filter(|&&j| same(i, j as usize)))
+                {
+                    diag += mw;
+                    let t = (target[l] + target[jl as usize]) * 0.5;
+                    rhs += t * per.delta(x[i], x[j as usize]) * mw;
+                }
+                for &bj in fb.of(i) {
+                    let bj = bj as usize;
+                    let mw = rho0[i] * b.volume[bj] * k.value(per.delta(x[i], b.x[bj]));
+                    diag += mw;
+                    rhs += b.velocity(bj) * mw;
+                }
+                (diag, rhs)
+            })
+            .collect();
+        sys.diagonal.clear();
+        sys.diagonal.extend(rows.iter().map(|r| r.0));
+        sys.rhs.clear();
+        sys.rhs.extend(rows.iter().map(|r| r.1));
+        sys.inverse_diagonal.clear();
+        sys.inverse_diagonal.extend(
+            sys.diagonal
+                .iter()
+                .map(|&d| Mat3::from_diagonal(Vec3::splat(if d > 0.0 { 1.0 / d } else { 0.0 }))),
+        );
+        sys.solution.clear();
+        sys.solution
+            .extend(members.iter().map(|&i| predicted(i as usize)));
+        let diagonal = &sys.diagonal;
+        let apply = |q: &[Vec3], y: &mut [Vec3]| {
+            y.par_iter_mut()
+                .with_min_len(CHUNK)
+                .enumerate()
+                .for_each(|(l, y)| {
+                    let mut acc = q[l] * diagonal[l];
+                    for &(j, mw) in &pairs[row(l)] {
+                        acc -= q[j as usize] * mw;
+                    }
+                    *y = acc;
+                });
+        };
+        let report = pcg(
+            apply,
+            Some(&sys.inverse_diagonal),
+            &sys.rhs,
+            &mut sys.solution,
+            cg,
+            None,
+            &mut sys.cg,
+        );
+        // A particle with no neighbour at all (an empty row) keeps v*.
+        let new: Vec<Vec3> = members
+            .iter()
+            .enumerate()
+            .map(|(l, &i)| {
+                if sys.diagonal[l] > 0.0 {
+                    sys.solution[l]
+                } else {
+                    predicted(i as usize)
+                }
+            })
+            .collect();
+        for (&i, new) in members.iter().zip(new) {
+            let i = i as usize;
+            p.a[i] += (new - p.v[i]) / dt;
+        }
+        Some(report)
     }
-    Some(report)
 }
 
 #[cfg(test)]
@@ -222,12 +315,12 @@ mod tests {
     use super::*;
     use crate::viscosity::testing::{momenta, non_rigid, step};
 
-    fn peer(xi: Real) -> ViscosityMethod {
-        ViscosityMethod::Peer2015(Peer2015 {
-            shear_reduction: xi,
-            tolerance: 1e-6,
-            max_iterations: 1000,
-        })
+    fn peer(xi: f64) -> Vec<(&'static str, f64)> {
+        vec![
+            ("shear_reduction", xi),
+            ("tolerance", 1e-6),
+            ("max_iterations", 1000.0),
+        ]
     }
 
     #[test]
@@ -237,7 +330,7 @@ mod tests {
         // is singular (a uniform velocity is free), and Jacobi-preconditioned CG moves that
         // component a little: 0.18 % of m N · 1 m/s here, hence the 0.5 % bound. The non-rigid
         // part of the field drops.
-        let (before, after) = step(peer(1.0), 0.01);
+        let (before, after) = step(&Method, &peer(1.0), 0.01);
         let (l0, _, k0) = momenta(&before);
         let (l1, _, k1) = momenta(&after);
         let scale_l = before.mass[0] * before.len() as Real;

@@ -1,58 +1,186 @@
 //! Explicit viscosity: the Morris-type Laplacian ("standard") and Müller et al. 2003's
-//! viscosity-kernel Laplacian (METHODS.md §7.1). Viscosity per material; a pair uses the mean ν.
+//! viscosity-kernel Laplacian (METHODS.md §7.1), one force stage for both. Viscosity per
+//! material; a pair uses the mean ν of its two materials, walls their own ν_b.
+//!
+//! Scenes give dynamic viscosities μ (Pa·s); the explicit models work with ν = μ/ρ₀ of the
+//! material, the ν a scene in kinematic units would have given when it writes μ = ν ρ₀.
 
 use rayon::prelude::*;
 
-use crate::boundary::BoundarySet;
 use crate::kernel::{Kernel, ViscosityKernel};
-use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
+use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
-use crate::periodic::Periodic;
-use crate::viscosity::ViscosityMethod;
+use crate::stage::{
+    Force, Install, LimitContext, MaterialInfo, MaterialMethod, SlotSpec, Stage, StepContext,
+};
+use crate::timestep::Limit;
+use crate::viscosity::{laplacian_coefficient, SLOT};
 use crate::{Real, Vec3};
 
-/// Per-material (ν, ν_b, use Müller's kernel) looked up by particle.
-fn coefficients(methods: &[ViscosityMethod]) -> Vec<(Real, Real, bool)> {
-    methods
-        .iter()
-        .map(|m| match *m {
-            ViscosityMethod::None
-            | ViscosityMethod::Weiler2018(_)
-            | ViscosityMethod::Takahashi2015(_)
-            | ViscosityMethod::Peer2015(_) => (0.0, 0.0, false),
-            ViscosityMethod::Standard { nu, boundary_nu } => (nu, boundary_nu, false),
-            ViscosityMethod::Muller2003 { nu } => (nu, 0.0, true),
+const DYNAMIC_VISCOSITY: Param = Param::real(
+    "dynamic_viscosity",
+    "Pa·s",
+    Range::NON_NEGATIVE,
+    "Dynamic viscosity μ; water 1e-3. (Every viscosity in a scene is dynamic; the kinematic ν = μ/ρ₀ is derived.)",
+);
+const BOUNDARY_VISCOSITY: Param = Param::real(
+    "boundary_viscosity",
+    "Pa·s",
+    Range::NON_NEGATIVE,
+    "Dynamic viscosity against walls μ_b; 0 = free slip.",
+)
+.default(0.0);
+
+/// Scenes from before every viscosity was dynamic.
+const KINEMATIC: Param = Param::retired(
+    "kinematic_viscosity",
+    "viscosities are dynamic: give `dynamic_viscosity` μ in Pa·s (μ = ν ρ₀; ν = 0.001 m²/s in water of 1000 kg/m³ is 1 Pa·s)",
+);
+
+pub const STANDARD: MethodSpec = MethodSpec {
+    name: "standard",
+    doc: "Morris-type Laplacian (SPlisHSPlasH \"standard\"), momentum-conserving.",
+    params: &[DYNAMIC_VISCOSITY, BOUNDARY_VISCOSITY, KINEMATIC],
+};
+
+pub const MULLER2003: MethodSpec = MethodSpec {
+    name: "muller2003",
+    doc: "Müller et al. 2003 viscosity-kernel Laplacian.",
+    params: &[DYNAMIC_VISCOSITY, KINEMATIC],
+};
+
+pub const NONE: MethodSpec = MethodSpec {
+    name: "none",
+    doc: "No explicit viscosity.",
+    params: &[],
+};
+
+/// A material's explicit viscosity: ν, ν_b (m²/s) and whether it uses Müller's kernel.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Coefficients {
+    nu: Real,
+    boundary_nu: Real,
+    muller: bool,
+}
+
+/// The registration of the explicit viscosities (`standard`, `muller2003`) and of `none`.
+pub struct Method(pub &'static MethodSpec);
+
+impl MaterialMethod for Method {
+    fn slot(&self) -> &'static SlotSpec {
+        &SLOT
+    }
+
+    fn spec(&self) -> &'static MethodSpec {
+        self.0
+    }
+
+    fn configure(&self, a: &Args, m: &MaterialInfo) -> Result<Install, ParamError> {
+        let kinematic = |key: &str| (a.real(key) / m.density) as Real;
+        let coef = match self.0.name {
+            "standard" => Coefficients {
+                nu: kinematic("dynamic_viscosity"),
+                boundary_nu: kinematic("boundary_viscosity"),
+                muller: false,
+            },
+            "muller2003" => Coefficients {
+                nu: kinematic("dynamic_viscosity"),
+                boundary_nu: 0.0,
+                muller: true,
+            },
+            _ => return Ok(Box::new(|_, _, _| {})),
+        };
+        Ok(Box::new(move |b, setup, index| {
+            let stage = b.force(|| ExplicitViscosity {
+                coefficients: Vec::new(),
+                laplacian: crate::with_kernel!(setup.kernel, setup.support, |k| {
+                    laplacian_coefficient(k, setup.spacing)
+                }),
+            });
+            stage
+                .coefficients
+                .resize(setup.materials.len(), Coefficients::default());
+            stage.coefficients[index as usize] = coef;
+        }))
+    }
+}
+
+/// The explicit viscous force of every material that has one.
+pub struct ExplicitViscosity {
+    /// Per material (zero for materials without an explicit viscosity).
+    coefficients: Vec<Coefficients>,
+    /// The Morris Laplacian's lattice coefficient C (`laplacian_coefficient`).
+    laplacian: Real,
+}
+
+impl Stage for ExplicitViscosity {
+    fn name(&self) -> &'static str {
+        "explicit viscosity"
+    }
+
+    /// Δt ≤ 0.125 h̃²/ν (Morris 1997), h̃ = h/2. The standard Laplacian's lattice coefficient C (10
+    /// in the continuum) scales its stiffness, and so the step it allows.
+    fn time_step_limit(&self, ctx: &LimitContext) -> Option<Limit> {
+        let c = self.laplacian;
+        let nu = self
+            .coefficients
+            .iter()
+            .map(|m| {
+                if m.muller {
+                    m.nu
+                } else {
+                    m.nu.max(m.boundary_nu) * c / 10.0
+                }
+            })
+            .fold(0.0, Real::max);
+        (nu > 0.0).then(|| Limit {
+            dt: 0.125 * (0.5 * ctx.support).powi(2) / nu,
+            reason: "explicit viscosity",
         })
-        .collect()
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        // V_j = m_j/ρ_j per particle while the force is summed.
+        p.len() * std::mem::size_of::<Real>()
+    }
+}
+
+impl Force for ExplicitViscosity {
+    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles) {
+        crate::with_kernel!(ctx.kernel, ctx.support, |k| {
+            accelerate(k, &self.coefficients, self.laplacian, ctx, p)
+        })
+    }
 }
 
 /// Add viscous accelerations to `p.a`, 3D.
-/// Standard: a_i += 10 Σ_j ν_ij V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij, V_j = m_j/ρ_j, and the
-/// boundary analogue with ν_b and Akinci volumes (walls at rest).
+/// Standard: a_i += C Σ_j ν_ij V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij, V_j = m_j/ρ_j, and the
+/// boundary analogue with ν_b and Akinci volumes (walls moving with their surface velocity).
 /// Müller 2003: a_i += Σ_j ν_ij V_j (v_j − v_i) ∇²W_visc(r_ij) (ν = μ/ρ₀).
-#[allow(clippy::too_many_arguments)]
-pub fn accelerate<K: Kernel>(
+fn accelerate<K: Kernel>(
     k: &K,
-    methods: &[ViscosityMethod],
-    p: &mut Particles,
-    ff: &NeighborList,
-    fb: &NeighborList,
-    b: &BoundarySet,
-    per: &Periodic,
+    coef: &[Coefficients],
     c: Real,
+    ctx: &StepContext,
+    p: &mut Particles,
 ) {
-    let coef = coefficients(methods);
-    if coef.iter().all(|c| c.0 == 0.0 && c.1 == 0.0) {
+    if coef.iter().all(|c| c.nu == 0.0 && c.boundary_nu == 0.0) {
         return;
     }
+    let (ff, fb, b, per) = (
+        ctx.neighbors,
+        ctx.boundary_neighbors,
+        ctx.boundary,
+        ctx.periodic,
+    );
     let h = k.support();
     let eps = 0.01 * h * h;
     let lap = ViscosityKernel::new(h);
     let (x, v, m, rho, mat) = (&p.x, &p.v, &p.mass, &p.density, &p.material);
     let rho0 = &p.rest_density;
     // One ν for every material (the usual case): no per-pair lookup of the neighbour's.
-    let uniform = coef.iter().all(|c| c.0 == coef[0].0);
+    let uniform = coef.iter().all(|c| c.nu == coef[0].nu);
     // V_j = m_j/ρ_j once per particle rather than once per pair.
     let vol: Vec<Real> = m
         .par_iter()
@@ -64,14 +192,18 @@ pub fn accelerate<K: Kernel>(
         .with_min_len(CHUNK)
         .enumerate()
         .for_each(|(i, a)| {
-            let (nu_i, nub_i, muller) = coef[mat[i] as usize];
+            let Coefficients {
+                nu: nu_i,
+                boundary_nu: nub_i,
+                muller,
+            } = coef[mat[i] as usize];
             let mut acc = Vec3::ZERO;
             for &j in ff.of(i) {
                 let j = j as usize;
                 let nu = if uniform {
                     nu_i
                 } else {
-                    0.5 * (nu_i + coef[mat[j] as usize].0)
+                    0.5 * (nu_i + coef[mat[j] as usize].nu)
                 };
                 if nu == 0.0 {
                     continue;

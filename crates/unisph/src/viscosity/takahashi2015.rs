@@ -33,21 +33,40 @@
 
 use rayon::prelude::*;
 
-use crate::boundary::BoundarySet;
 use crate::elasticity::outer;
 use crate::kernel::Kernel;
 use crate::linsolve::{pcg, CgWorkspace};
-use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
+use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
-use crate::periodic::Periodic;
-use crate::pressure::SolveReport;
-use crate::viscosity::weiler2018::Laplacian;
-use crate::viscosity::ViscosityMethod;
+use crate::report::{ReportSpec, SolveReport};
+use crate::stage::{
+    Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext, VelocitySolve,
+};
+use crate::viscosity::weiler2018::{Laplacian, Weights};
+use crate::viscosity::{
+    cg_settings, laplacian_coefficient, same_material_pairs, set_material, MemberState, Members,
+    MAX_ITERATIONS, REPORT, SLOT, TOLERANCE,
+};
 use crate::{Mat3, Real, Vec3};
 
 /// θ, the share of the viscosity carried by the compact Morris Laplacian (see the module docs).
 pub const STABILISATION: Real = 0.25;
+
+pub const SPEC: MethodSpec = MethodSpec {
+    name: "takahashi2015",
+    doc: "Takahashi et al. 2015: the viscous stress of the velocity gradient solved implicitly (CG, two neighbour passes per product); no time-step limit of its own.",
+    params: &[
+        Param::real("dynamic_viscosity", "Pa·s", Range::NON_NEGATIVE, "Dynamic viscosity μ."),
+        Param::flag(
+            "no_slip",
+            true,
+            "Walls hold the fluid at their surface velocity (no slip); false = free slip.",
+        ),
+        TOLERANCE,
+        MAX_ITERATIONS,
+    ],
+};
 
 /// Parameters of one material.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -61,11 +80,102 @@ pub struct Takahashi2015 {
     pub max_iterations: u32,
 }
 
+/// The registration of Takahashi 2015.
+pub struct Method;
+
+impl MaterialMethod for Method {
+    fn slot(&self) -> &'static SlotSpec {
+        &SLOT
+    }
+
+    fn spec(&self) -> &'static MethodSpec {
+        &SPEC
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[REPORT]
+    }
+
+    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+        let params = Takahashi2015 {
+            mu: a.real("dynamic_viscosity") as Real,
+            no_slip: a.flag("no_slip"),
+            tolerance: a.real("tolerance") as Real,
+            max_iterations: a.count("max_iterations"),
+        };
+        Ok(Box::new(move |b, setup, index| {
+            let stage = b.solve(|| Takahashi2015Viscosity {
+                laplacian_coefficient: crate::with_kernel!(setup.kernel, setup.support, |k| {
+                    laplacian_coefficient(k, setup.spacing)
+                }),
+                ..Takahashi2015Viscosity::default()
+            });
+            set_material(&mut stage.by_material, setup.materials.len(), index, params);
+        }))
+    }
+}
+
+/// The implicit viscosity of every Takahashi 2015 material.
+#[derive(Default, Clone, Debug)]
+pub struct Takahashi2015Viscosity {
+    by_material: Vec<Option<Takahashi2015>>,
+    /// The Morris Laplacian's lattice coefficient C (for the stabilisation).
+    laplacian_coefficient: Real,
+    members: Members,
+    /// Last step's viscous velocity change per member (m/s), the warm start of the next solve.
+    warm_start: MemberState,
+    sys: TakahashiSystem,
+}
+
+impl Stage for Takahashi2015Viscosity {
+    fn name(&self) -> &'static str {
+        "takahashi2015"
+    }
+
+    fn permute(&mut self, perm: &[u32], p: &Particles) {
+        let bm = &self.by_material;
+        let uses = |m: usize| bm.get(m).is_some_and(Option::is_some);
+        self.warm_start.permute(&mut self.members, perm, p, uses);
+    }
+
+    fn retain(&mut self, keep: &[bool], p: &Particles) {
+        let bm = &self.by_material;
+        let uses = |m: usize| bm.get(m).is_some_and(Option::is_some);
+        self.warm_start.retain(&mut self.members, keep, p, uses);
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        // The Morris part as Weiler 2018's, and its own pairs (index, m_j ∇W_ij), stresses and
+        // two vectors per member.
+        let (v, m) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Mat3>());
+        let bm = &self.by_material;
+        let members = p
+            .material
+            .iter()
+            .filter(|&&m| bm.get(m as usize).is_some_and(Option::is_some))
+            .count();
+        members * (40 * (4 + v) + 2 * m + 6 * v + 12 + 40 * (4 + v) + 3 * m + 2 * v) + p.len() * 4
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[REPORT]
+    }
+}
+
+impl VelocitySolve for Takahashi2015Viscosity {
+    fn solve(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun) {
+        let report = run.profile.time("viscosity (implicit)", || {
+            crate::with_kernel!(ctx.kernel, ctx.support, |k| self.step(k, ctx, p))
+        });
+        if let Some(r) = report {
+            run.stats.add(&REPORT, r);
+        }
+    }
+}
+
 /// Per-step arrays, kept for their allocations.
 #[derive(Default, Clone, Debug)]
 pub struct TakahashiSystem {
-    members: Vec<u32>,
-    local: Vec<u32>,
     offsets: Vec<u32>,
     /// (local neighbour, m_j ∇W_ij) per pair of same-material members.
     pairs: Vec<(u32, Vec3)>,
@@ -127,171 +237,154 @@ impl TakahashiSystem {
     }
 }
 
-/// Solve the implicit viscosity of every Takahashi 2015 material for a step of `dt`, replacing
-/// the accelerations `p.a` of their particles (through v* = v + Δt a) by (v_new − v)/Δt.
-#[allow(clippy::too_many_arguments)]
-pub fn solve<K: Kernel>(
-    k: &K,
-    methods: &[ViscosityMethod],
-    p: &mut Particles,
-    ff: &NeighborList,
-    fb: &NeighborList,
-    b: &BoundarySet,
-    per: &Periodic,
-    c: Real,
-    dt: Real,
-    sys: &mut TakahashiSystem,
-) -> Option<SolveReport> {
-    let by_material = super::per_material(methods, |m| match m {
-        ViscosityMethod::Takahashi2015(t) => Some(*t),
-        _ => None,
-    });
-    if by_material.iter().all(Option::is_none) || dt <= 0.0 {
-        return None;
-    }
-    let mat = &p.material;
-    // Taken out of `sys` for the solve, which borrows `sys` mutably in its product.
-    let (mut members_v, mut local_v) = (
-        std::mem::take(&mut sys.members),
-        std::mem::take(&mut sys.local),
-    );
-    let uses = |m: usize| by_material[m].is_some();
-    if !super::collect_members(mat, uses, &mut members_v, &mut local_v) {
-        sys.members = members_v;
-        sys.local = local_v;
-        return None;
-    }
-    let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
-    let cg_stop = super::cg_settings(&by_material, |t| (t.tolerance, t.max_iterations));
-    let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
-    let (members, local) = (&members_v, &local_v);
+impl Takahashi2015Viscosity {
+    /// Solve the implicit viscosity of every Takahashi 2015 material for a step of `ctx.dt`,
+    /// replacing the accelerations `p.a` of their particles (through v* = v + Δt a) by
+    /// (v_new − v)/Δt.
+    fn step<K: Kernel>(
+        &mut self,
+        k: &K,
+        ctx: &StepContext,
+        p: &mut Particles,
+    ) -> Option<SolveReport> {
+        let (fb, b, per, dt) = (ctx.boundary_neighbors, ctx.boundary, ctx.periodic, ctx.dt);
+        let by_material = &self.by_material;
+        if by_material.iter().all(Option::is_none) || dt <= 0.0 {
+            return None;
+        }
+        let mat = &p.material;
+        let uses = |m: usize| by_material.get(m).is_some_and(Option::is_some);
+        if !self.members.collect(mat, uses) {
+            return None;
+        }
+        self.warm_start.fit(self.members.len());
+        let sys = &mut self.sys;
+        let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
+        let cg_stop = cg_settings(by_material, |t| (t.tolerance, t.max_iterations));
+        let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
+        let (members, local) = (&self.members.members, &self.members.local);
 
-    super::same_material_pairs(
-        members,
-        mat,
-        ff,
-        &mut sys.offsets,
-        &mut sys.pairs,
-        |i, j| (local[j], k.grad(per.delta(x[i], x[j])) * m[j]),
-    );
-    let walls: Vec<(Vec3, Mat3)> = members
-        .par_iter()
-        .with_min_len(CHUNK)
-        .map(|&i| {
-            let i = i as usize;
-            let (mut sum, mut known) = (Vec3::ZERO, Mat3::ZERO);
-            if params(i).no_slip {
-                for &bj in fb.of(i) {
-                    let bj = bj as usize;
-                    let xib = per.delta(x[i], b.x[bj]);
-                    let mg = k.grad(xib) * (b.no_slip_factor(bj, xib) * rho0[i] * b.volume[bj]);
-                    sum += mg;
-                    known += outer(b.velocity(bj), mg);
+        same_material_pairs(
+            members,
+            mat,
+            ctx.neighbors,
+            &mut sys.offsets,
+            &mut sys.pairs,
+            |i, j| (local[j], k.grad(per.delta(x[i], x[j])) * m[j]),
+        );
+        let walls: Vec<(Vec3, Mat3)> = members
+            .par_iter()
+            .with_min_len(CHUNK)
+            .map(|&i| {
+                let i = i as usize;
+                let (mut sum, mut known) = (Vec3::ZERO, Mat3::ZERO);
+                if params(i).no_slip {
+                    for &bj in fb.of(i) {
+                        let bj = bj as usize;
+                        let xib = per.delta(x[i], b.x[bj]);
+                        let mg = k.grad(xib) * (b.no_slip_factor(bj, xib) * rho0[i] * b.volume[bj]);
+                        sum += mg;
+                        known += outer(b.velocity(bj), mg);
+                    }
                 }
-            }
-            (sum, known * (1.0 / rho[i]))
-        })
-        .collect();
-    sys.wall.clear();
-    sys.wall.extend(walls.iter().map(|w| w.0));
-    sys.known.clear();
-    sys.known.extend(walls.iter().map(|w| w.1));
-    sys.mass.clear();
-    sys.mass.extend(members.iter().map(|&i| m[i as usize]));
-    sys.mu.clear();
-    sys.mu.extend(
-        members
-            .iter()
-            .map(|&i| (1.0 - STABILISATION) * params(i as usize).mu),
-    );
-    sys.laplacian.build(
-        k,
-        members,
-        local,
-        p,
-        ff,
-        fb,
-        b,
-        per,
-        c,
-        |i| STABILISATION * params(i).mu,
-        |i| {
-            if params(i).no_slip {
-                STABILISATION * params(i).mu
-            } else {
-                0.0
-            }
-        },
-    );
-    sys.inv_rho.clear();
-    sys.inv_rho
-        .extend(members.iter().map(|&i| 1.0 / rho[i as usize]));
-    sys.inverse_mass.clear();
-    let lap = &sys.laplacian;
-    sys.inverse_mass.extend(
-        sys.mass
-            .iter()
-            .enumerate()
-            .map(|(l, &m)| (Mat3::from_diagonal(Vec3::splat(m)) + lap.block(l) * dt).inverse()),
-    );
-
-    // b = M v* + Δt M a(known wall velocities alone).
-    let zero = vec![Vec3::ZERO; members.len()];
-    sys.stresses(&zero, true);
-    let rhs: Vec<Vec3> = (0..members.len())
-        .into_par_iter()
-        .with_min_len(CHUNK)
-        .map(|l| {
-            let i = members[l] as usize;
-            (v[i] + a[i] * dt + sys.divergence(l) * dt) * m[i] + sys.laplacian.drag[l] * dt
-        })
-        .collect();
-    sys.rhs = rhs;
-    sys.solution.clear();
-    sys.solution.extend(members.iter().map(|&i| {
-        let i = i as usize;
-        v[i] + a[i] * dt + p.viscosity_warm_start[i]
-    }));
-    let mut solution = std::mem::take(&mut sys.solution);
-    let (rhs, inverse_mass) = (
-        std::mem::take(&mut sys.rhs),
-        std::mem::take(&mut sys.inverse_mass),
-    );
-    let mut cg = std::mem::take(&mut sys.cg);
-    let report = {
-        let apply = |q: &[Vec3], y: &mut [Vec3]| {
-            sys.stresses(q, false);
-            let s = &*sys;
-            y.par_iter_mut()
-                .with_min_len(CHUNK)
-                .enumerate()
-                .for_each(|(l, y)| {
-                    *y = (q[l] - s.divergence(l) * dt) * s.mass[l] + s.laplacian.apply(q, l) * dt
-                });
+                (sum, known * (1.0 / rho[i]))
+            })
+            .collect();
+        sys.wall.clear();
+        sys.wall.extend(walls.iter().map(|w| w.0));
+        sys.known.clear();
+        sys.known.extend(walls.iter().map(|w| w.1));
+        sys.mass.clear();
+        sys.mass.extend(members.iter().map(|&i| m[i as usize]));
+        sys.mu.clear();
+        sys.mu.extend(
+            members
+                .iter()
+                .map(|&i| (1.0 - STABILISATION) * params(i as usize).mu),
+        );
+        let weights = Weights {
+            c: self.laplacian_coefficient,
+            mu: |i| STABILISATION * params(i).mu,
+            mu_b: |i| {
+                if params(i).no_slip {
+                    STABILISATION * params(i).mu
+                } else {
+                    0.0
+                }
+            },
         };
-        pcg(
-            apply,
-            Some(&inverse_mass),
-            &rhs,
-            &mut solution,
-            cg_stop,
-            None,
-            &mut cg,
-        )
-    };
-    sys.cg = cg;
-    sys.rhs = rhs;
-    sys.inverse_mass = inverse_mass;
-    for (l, &i) in members.iter().enumerate() {
-        let i = i as usize;
-        let new = solution[l];
-        p.viscosity_warm_start[i] = new - (p.v[i] + p.a[i] * dt);
-        p.a[i] = (new - p.v[i]) / dt;
+        sys.laplacian.build(k, ctx, &self.members, p, weights);
+        sys.inv_rho.clear();
+        sys.inv_rho
+            .extend(members.iter().map(|&i| 1.0 / rho[i as usize]));
+        sys.inverse_mass.clear();
+        let lap = &sys.laplacian;
+        sys.inverse_mass.extend(
+            sys.mass
+                .iter()
+                .enumerate()
+                .map(|(l, &m)| (Mat3::from_diagonal(Vec3::splat(m)) + lap.block(l) * dt).inverse()),
+        );
+
+        // b = M v* + Δt M a(known wall velocities alone).
+        let zero = vec![Vec3::ZERO; members.len()];
+        sys.stresses(&zero, true);
+        let rhs: Vec<Vec3> = (0..members.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|l| {
+                let i = members[l] as usize;
+                (v[i] + a[i] * dt + sys.divergence(l) * dt) * m[i] + sys.laplacian.drag[l] * dt
+            })
+            .collect();
+        sys.rhs = rhs;
+        let warm = &self.warm_start.values;
+        sys.solution.clear();
+        sys.solution
+            .extend(members.iter().zip(warm).map(|(&i, &w)| {
+                let i = i as usize;
+                v[i] + a[i] * dt + w
+            }));
+        let mut solution = std::mem::take(&mut sys.solution);
+        let (rhs, inverse_mass) = (
+            std::mem::take(&mut sys.rhs),
+            std::mem::take(&mut sys.inverse_mass),
+        );
+        let mut cg = std::mem::take(&mut sys.cg);
+        let report = {
+            let apply = |q: &[Vec3], y: &mut [Vec3]| {
+                sys.stresses(q, false);
+                let s = &*sys;
+                y.par_iter_mut()
+                    .with_min_len(CHUNK)
+                    .enumerate()
+                    .for_each(|(l, y)| {
+                        *y =
+                            (q[l] - s.divergence(l) * dt) * s.mass[l] + s.laplacian.apply(q, l) * dt
+                    });
+            };
+            pcg(
+                apply,
+                Some(&inverse_mass),
+                &rhs,
+                &mut solution,
+                cg_stop,
+                None,
+                &mut cg,
+            )
+        };
+        sys.cg = cg;
+        sys.rhs = rhs;
+        sys.inverse_mass = inverse_mass;
+        for (l, &i) in self.members.members.iter().enumerate() {
+            let i = i as usize;
+            let new = solution[l];
+            self.warm_start.values[l] = new - (p.v[i] + p.a[i] * dt);
+            p.a[i] = (new - p.v[i]) / dt;
+        }
+        self.sys.solution = solution;
+        Some(report)
     }
-    sys.solution = solution;
-    sys.members = members_v;
-    sys.local = local_v;
-    Some(report)
 }
 
 #[cfg(test)]
@@ -299,13 +392,12 @@ mod tests {
     use super::*;
     use crate::viscosity::testing::{momenta, non_rigid, step};
 
-    fn takahashi(mu: Real) -> ViscosityMethod {
-        ViscosityMethod::Takahashi2015(Takahashi2015 {
-            mu,
-            no_slip: true,
-            tolerance: 1e-6,
-            max_iterations: 1000,
-        })
+    fn takahashi(mu: f64) -> Vec<(&'static str, f64)> {
+        vec![
+            ("dynamic_viscosity", mu),
+            ("tolerance", 1e-6),
+            ("max_iterations", 1000.0),
+        ]
     }
 
     #[test]
@@ -313,7 +405,7 @@ mod tests {
         // μ = 10⁵ Pa·s over 10 ms (ν Δt / d² = 1000): linear momentum is kept (pairwise forces),
         // kinetic energy drops, the non-rigid part of the field drops more than 10×. (The
         // stress divergence is not along x_ij, so angular momentum is not exactly kept.)
-        let (before, after) = step(takahashi(1e5), 0.01);
+        let (before, after) = step(&Method, &takahashi(1e5), 0.01);
         let (l0, _, k0) = momenta(&before);
         let (l1, _, k1) = momenta(&after);
         let scale_l = before.mass[0] * before.len() as Real;
@@ -328,7 +420,7 @@ mod tests {
 
     #[test]
     fn zero_viscosity_leaves_the_velocities_alone() {
-        let (before, after) = step(takahashi(0.0), 0.01);
+        let (before, after) = step(&Method, &takahashi(0.0), 0.01);
         for i in 0..before.len() {
             assert!((after.v[i] - before.v[i]).length() < 1e-5, "particle {i}");
         }

@@ -23,16 +23,42 @@
 
 use rayon::prelude::*;
 
-use crate::boundary::BoundarySet;
 use crate::kernel::Kernel;
 use crate::linsolve::{pcg, CgWorkspace};
-use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
+use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
-use crate::periodic::Periodic;
-use crate::pressure::SolveReport;
-use crate::viscosity::ViscosityMethod;
+use crate::report::ReportSpec;
+use crate::stage::{
+    Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext, VelocitySolve,
+};
+use crate::viscosity::{
+    cg_settings, laplacian_coefficient, same_material_pairs, set_material, MemberState, Members,
+    MAX_ITERATIONS, REPORT, SLOT, TOLERANCE,
+};
 use crate::{Mat3, Real, Vec3};
+
+pub const SPEC: MethodSpec = MethodSpec {
+    name: "weiler2018",
+    doc: "Weiler et al. 2018: the standard Laplacian solved implicitly (CG, block Jacobi); for high viscosity, with no time-step limit of its own.",
+    params: &[
+        Param::real(
+            "dynamic_viscosity",
+            "Pa·s",
+            Range::NON_NEGATIVE,
+            "Dynamic viscosity μ; water 1e-3, honey 2–10, pitch ≫ 1e3.",
+        ),
+        Param::real(
+            "boundary_viscosity",
+            "Pa·s",
+            Range::NON_NEGATIVE,
+            "Dynamic viscosity against walls μ_b; 0 = free slip.",
+        )
+        .default(0.0),
+        TOLERANCE,
+        MAX_ITERATIONS,
+    ],
+};
 
 /// Parameters of one material.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -46,13 +72,51 @@ pub struct Weiler2018 {
     pub max_iterations: u32,
 }
 
-/// Per-step arrays, kept for their allocations.
+/// The registration of Weiler 2018.
+pub struct Method;
+
+impl MaterialMethod for Method {
+    fn slot(&self) -> &'static SlotSpec {
+        &SLOT
+    }
+
+    fn spec(&self) -> &'static MethodSpec {
+        &SPEC
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[REPORT]
+    }
+
+    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+        let params = Weiler2018 {
+            mu: a.real("dynamic_viscosity") as Real,
+            boundary_mu: a.real("boundary_viscosity") as Real,
+            tolerance: a.real("tolerance") as Real,
+            max_iterations: a.count("max_iterations"),
+        };
+        Ok(Box::new(move |b, setup, index| {
+            let stage = b.solve(|| Weiler2018Viscosity {
+                laplacian_coefficient: crate::with_kernel!(setup.kernel, setup.support, |k| {
+                    laplacian_coefficient(k, setup.spacing)
+                }),
+                ..Weiler2018Viscosity::default()
+            });
+            set_material(&mut stage.by_material, setup.materials.len(), index, params);
+        }))
+    }
+}
+
+/// The implicit viscosity of every Weiler 2018 material.
 #[derive(Default, Clone, Debug)]
-pub struct ViscositySystem {
-    /// Particles of implicit-viscosity materials, in particle order.
-    members: Vec<u32>,
-    /// Index among `members` of each particle (`u32::MAX` for others).
-    local: Vec<u32>,
+pub struct Weiler2018Viscosity {
+    by_material: Vec<Option<Weiler2018>>,
+    /// The Morris Laplacian's lattice coefficient C.
+    laplacian_coefficient: Real,
+    /// Particles of its materials, in particle order.
+    members: Members,
+    /// Last step's viscous velocity change per member (m/s), the warm start of the next solve.
+    warm_start: MemberState,
     /// The operator K of the pair and wall terms.
     laplacian: Laplacian,
     /// m_i per member.
@@ -61,6 +125,58 @@ pub struct ViscositySystem {
     solution: Vec<Vec3>,
     inverse_blocks: Vec<Mat3>,
     cg: CgWorkspace,
+}
+
+impl Weiler2018Viscosity {
+    fn uses(&self) -> impl Fn(usize) -> bool + '_ {
+        |m| self.by_material.get(m).is_some_and(Option::is_some)
+    }
+}
+
+impl Stage for Weiler2018Viscosity {
+    fn name(&self) -> &'static str {
+        "weiler2018"
+    }
+
+    fn permute(&mut self, perm: &[u32], p: &Particles) {
+        let uses = |m: usize| self.by_material.get(m).is_some_and(Option::is_some);
+        self.warm_start.permute(&mut self.members, perm, p, uses);
+    }
+
+    fn retain(&mut self, keep: &[bool], p: &Particles) {
+        let uses = |m: usize| self.by_material.get(m).is_some_and(Option::is_some);
+        self.warm_start.retain(&mut self.members, keep, p, uses);
+    }
+
+    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+        // ≈ 40 pairs of (index, u_ij), two blocks and six vectors per member, and its index.
+        let (v, m) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Mat3>());
+        let uses = self.uses();
+        let members = p.material.iter().filter(|&&m| uses(m as usize)).count();
+        members * (40 * (4 + v) + 2 * m + 6 * v + 12) + p.len() * 4
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[REPORT]
+    }
+}
+
+impl VelocitySolve for Weiler2018Viscosity {
+    fn solve(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun) {
+        let report = run.profile.time("viscosity (implicit)", || {
+            crate::with_kernel!(ctx.kernel, ctx.support, |k| self.step(k, ctx, p))
+        });
+        if let Some(r) = report {
+            run.stats.add(&REPORT, r);
+        }
+    }
+}
+
+/// The viscosities of the Morris Laplacian: the lattice coefficient C, μ and μ_b per particle.
+pub(crate) struct Weights<F, G> {
+    pub c: Real,
+    pub mu: F,
+    pub mu_b: G,
 }
 
 /// The dissipation operator K of the Morris-type Laplacian over a set of members: with it the
@@ -83,23 +199,24 @@ pub(crate) struct Laplacian {
 }
 
 impl Laplacian {
-    /// Build K and f for `members` (particle indices; `local` maps a particle to its member
-    /// index) with per-particle μ and μ_b (Pa·s) and the lattice coefficient `c`.
-    #[allow(clippy::too_many_arguments)]
+    /// Build K and f for the members with per-particle μ and μ_b (Pa·s) and the lattice
+    /// coefficient, `weights`.
     pub(crate) fn build<K: Kernel>(
         &mut self,
         k: &K,
-        members: &[u32],
-        local: &[u32],
+        ctx: &StepContext,
+        members: &Members,
         p: &Particles,
-        ff: &NeighborList,
-        fb: &NeighborList,
-        b: &BoundarySet,
-        per: &Periodic,
-        c: Real,
-        mu: impl Fn(usize) -> Real + Sync,
-        mu_b: impl Fn(usize) -> Real + Sync,
+        weights: Weights<impl Fn(usize) -> Real + Sync, impl Fn(usize) -> Real + Sync>,
     ) {
+        let (ff, fb, b, per) = (
+            ctx.neighbors,
+            ctx.boundary_neighbors,
+            ctx.boundary,
+            ctx.periodic,
+        );
+        let (local, c, mu, mu_b) = (&members.local, weights.c, weights.mu, weights.mu_b);
+        let members = &members.members;
         let h = k.support();
         let eps = 0.01 * h * h;
         let (x, m, rho, rho0, mat) = (&p.x, &p.mass, &p.density, &p.rest_density, &p.material);
@@ -112,7 +229,7 @@ impl Laplacian {
         };
         // u_ij in neighbour-list order.
         let mu_b = &mu_b;
-        super::same_material_pairs(
+        same_material_pairs(
             members,
             mat,
             ff,
@@ -178,110 +295,106 @@ impl Laplacian {
     }
 }
 
-/// Solve the implicit viscosity of every Weiler 2018 material for a step of `dt`, replacing the
-/// accelerations `p.a` of their particles (explicit ones included, through v* = v + Δt a) by
-/// (v_new − v)/Δt. None if no material uses it.
-#[allow(clippy::too_many_arguments)]
-pub fn solve<K: Kernel>(
-    k: &K,
-    methods: &[ViscosityMethod],
-    p: &mut Particles,
-    ff: &NeighborList,
-    fb: &NeighborList,
-    b: &BoundarySet,
-    per: &Periodic,
-    c: Real,
-    dt: Real,
-    sys: &mut ViscositySystem,
-) -> Option<SolveReport> {
-    let by_material = super::per_material(methods, |m| match m {
-        ViscosityMethod::Weiler2018(t) => Some(*t),
-        _ => None,
-    });
-    if by_material.iter().all(Option::is_none) || dt <= 0.0 {
-        return None;
-    }
-    let mat = &p.material;
-    let uses = |m: usize| by_material[m].is_some();
-    if !super::collect_members(mat, uses, &mut sys.members, &mut sys.local) {
-        return None;
-    }
-    let cg = super::cg_settings(&by_material, |w| (w.tolerance, w.max_iterations));
-    let (v, a, m) = (&p.v, &p.a, &p.mass);
-    let mu = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.mu);
-    let mu_b = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.boundary_mu);
-    sys.laplacian
-        .build(k, &sys.members, &sys.local, p, ff, fb, b, per, c, mu, mu_b);
-    let (members, lap) = (&sys.members, &sys.laplacian);
-    sys.mass.clear();
-    sys.mass.extend(members.iter().map(|&i| m[i as usize]));
-    let predicted = |i: usize| v[i] + a[i] * dt;
-    sys.rhs.clear();
-    sys.rhs.par_extend(
-        members
-            .par_iter()
-            .with_min_len(CHUNK)
-            .zip(lap.drag.par_iter())
-            .map(|(&i, &drag)| predicted(i as usize) * m[i as usize] + drag * dt),
-    );
-    sys.solution.clear();
-    sys.solution
-        .par_extend(members.par_iter().with_min_len(CHUNK).map(|&i| {
+impl Weiler2018Viscosity {
+    /// Solve the implicit viscosity of every Weiler 2018 material for a step of `ctx.dt`,
+    /// replacing the accelerations `p.a` of their particles (explicit ones included, through
+    /// v* = v + Δt a) by (v_new − v)/Δt. None if no particle uses it.
+    fn step<K: Kernel>(
+        &mut self,
+        k: &K,
+        ctx: &StepContext,
+        p: &mut Particles,
+    ) -> Option<crate::report::SolveReport> {
+        let dt = ctx.dt;
+        let by_material = &self.by_material;
+        if by_material.iter().all(Option::is_none) || dt <= 0.0 {
+            return None;
+        }
+        let mat = &p.material;
+        let uses = |m: usize| by_material.get(m).is_some_and(Option::is_some);
+        if !self.members.collect(mat, uses) {
+            return None;
+        }
+        self.warm_start.fit(self.members.len());
+        let cg = cg_settings(by_material, |w| (w.tolerance, w.max_iterations));
+        let (v, a, m) = (&p.v, &p.a, &p.mass);
+        let mu = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.mu);
+        let mu_b = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.boundary_mu);
+        let c = self.laplacian_coefficient;
+        self.laplacian
+            .build(k, ctx, &self.members, p, Weights { c, mu, mu_b });
+        let (members, lap) = (&self.members.members, &self.laplacian);
+        self.mass.clear();
+        self.mass.extend(members.iter().map(|&i| m[i as usize]));
+        let predicted = |i: usize| v[i] + a[i] * dt;
+        self.rhs.clear();
+        self.rhs.par_extend(
+            members
+                .par_iter()
+                .with_min_len(CHUNK)
+                .zip(lap.drag.par_iter())
+                .map(|(&i, &drag)| predicted(i as usize) * m[i as usize] + drag * dt),
+        );
+        let warm = &self.warm_start.values;
+        self.solution.clear();
+        self.solution.par_extend(
+            members
+                .par_iter()
+                .zip(warm.par_iter())
+                .with_min_len(CHUNK)
+                .map(|(&i, &w)| predicted(i as usize) + w),
+        );
+        let mass = &self.mass;
+        self.inverse_blocks.clear();
+        self.inverse_blocks.par_extend(
+            (0..members.len())
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .map(|l| (Mat3::from_diagonal(Vec3::splat(mass[l])) + lap.block(l) * dt).inverse()),
+        );
+        let apply = |q: &[Vec3], y: &mut [Vec3]| {
+            y.par_iter_mut()
+                .with_min_len(CHUNK)
+                .enumerate()
+                .for_each(|(l, y)| *y = q[l] * mass[l] + lap.apply(q, l) * dt);
+        };
+        let report = pcg(
+            apply,
+            Some(&self.inverse_blocks),
+            &self.rhs,
+            &mut self.solution,
+            cg,
+            None,
+            &mut self.cg,
+        );
+        for (l, &i) in members.iter().enumerate() {
             let i = i as usize;
-            predicted(i) + p.viscosity_warm_start[i]
-        }));
-    let mass = &sys.mass;
-    sys.inverse_blocks.clear();
-    sys.inverse_blocks.par_extend(
-        (0..members.len())
-            .into_par_iter()
-            .with_min_len(CHUNK)
-            .map(|l| (Mat3::from_diagonal(Vec3::splat(mass[l])) + lap.block(l) * dt).inverse()),
-    );
-    let apply = |q: &[Vec3], y: &mut [Vec3]| {
-        y.par_iter_mut()
-            .with_min_len(CHUNK)
-            .enumerate()
-            .for_each(|(l, y)| *y = q[l] * mass[l] + lap.apply(q, l) * dt);
-    };
-    let report = pcg(
-        apply,
-        Some(&sys.inverse_blocks),
-        &sys.rhs,
-        &mut sys.solution,
-        cg,
-        None,
-        &mut sys.cg,
-    );
-    for (l, &i) in members.iter().enumerate() {
-        let i = i as usize;
-        let new = sys.solution[l];
-        p.viscosity_warm_start[i] = new - (p.v[i] + p.a[i] * dt);
-        p.a[i] = (new - p.v[i]) / dt;
+            let new = self.solution[l];
+            self.warm_start.values[l] = new - (p.v[i] + p.a[i] * dt);
+            p.a[i] = (new - p.v[i]) / dt;
+        }
+        Some(report)
     }
-    Some(report)
 }
 
 #[cfg(test)]
 mod tests {
     use crate::viscosity::testing::{momenta, non_rigid, step};
-    use crate::viscosity::{ViscosityMethod, Weiler2018};
     use crate::Real;
 
-    fn weiler(mu: Real) -> ViscosityMethod {
-        ViscosityMethod::Weiler2018(Weiler2018 {
-            mu,
-            boundary_mu: 0.0,
-            tolerance: 1e-6,
-            max_iterations: 500,
-        })
+    fn weiler(mu: f64) -> Vec<(&'static str, f64)> {
+        vec![
+            ("dynamic_viscosity", mu),
+            ("tolerance", 1e-6),
+            ("max_iterations", 500.0),
+        ]
     }
 
     #[test]
     fn an_implicit_step_conserves_momentum_and_angular_momentum_and_dissipates() {
         // μ = 10⁵ Pa·s over 10 ms: ν Δt / d² = 1000, far past the explicit limit of 0.125 (the
         // non-rigid part drops 19× at 10⁴ Pa·s, > 20× here).
-        let (before, after) = step(weiler(1e5), 0.01);
+        let (before, after) = step(&super::Method, &weiler(1e5), 0.01);
         let (l0, a0, k0) = momenta(&before);
         let (l1, a1, k1) = momenta(&after);
         let scale_l = before.mass[0] * before.len() as Real;
@@ -302,7 +415,7 @@ mod tests {
 
     #[test]
     fn zero_viscosity_leaves_the_velocities_alone() {
-        let (before, after) = step(weiler(0.0), 0.01);
+        let (before, after) = step(&super::Method, &weiler(0.0), 0.01);
         for i in 0..before.len() {
             assert!((after.v[i] - before.v[i]).length() < 1e-5, "particle {i}");
         }

@@ -1,0 +1,438 @@
+//! Validate a parsed scene and build its world: the simulation settings here, the objects in
+//! `objects.rs`, the method blocks through the methods' own declarations (`blocks.rs`).
+
+mod checks;
+mod objects;
+
+use std::path::Path;
+
+use unisph::kernel::KernelKind;
+use unisph::methods;
+use unisph::periodic::Periodic;
+use unisph::pressure::{PressureKind, SceneInfo};
+use unisph::stage::MaterialInfo;
+use unisph::timestep::TimeStepSettings;
+use unisph::world::{Material, Methods, Settings};
+use unisph::{Real, World};
+
+use crate::blocks;
+use crate::error::{join, SceneError};
+use crate::schema::{Format, KernelName, PeriodicAxes, Scene, Simulation};
+use checks::{dedup, finite3, positive, up_axis, vec3};
+
+/// What a run needs beside the world.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// The scene's name (its file stem), used for output files.
+    pub name: String,
+    pub end_time: f64,
+    pub frame_rate: f64,
+    pub formats: Vec<Format>,
+    /// Field names, as `World::field` knows them.
+    pub attributes: Vec<String>,
+}
+
+/// Counts and derived quantities, for `unisph check`.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// (material name, particle count, particle mass in kg)
+    pub materials: Vec<(String, usize, f64)>,
+    pub fluid_particles: usize,
+    pub boundary_particles: usize,
+    pub support_radius: f64,
+    pub spacing: f64,
+    pub pressure: String,
+    /// Fluid particles left out because they would start compressed (see `START_OVERLAP`).
+    pub left_out: usize,
+    /// Elastic bodies, and how many of their particles are clamped.
+    pub elastic_bodies: usize,
+    pub fixed_particles: usize,
+    /// Elastic particles whose kernel-gradient correction was regularised (flat or thin
+    /// neighbourhoods, see `unisph::elasticity::CORRECTION_CONDITION`).
+    pub regularised_corrections: usize,
+}
+
+/// Under the implicit solvers, fluid particles that would start more than this much above the
+/// density of a full lattice neighbourhood (fluid placed against a mesh wall, or overlapping
+/// fluid blocks) are left out: the solver pushes such a particle out within the first step, and
+/// the flow that makes room stays in the fluid (a block filling an OBJ box at a gap d from its
+/// one-layer walls started 6.4 % compressed along them and moved at 450 m/s by step 4). Box
+/// containers' lattice walls and lattice-aligned blocks start at exactly the lattice density.
+/// WCSPH is left as it is: its own box walls start the fluid beside them 4.7 % compressed, which
+/// its equation of state absorbs over its small steps.
+pub const START_OVERLAP: Real = 0.01;
+
+/// A scene made ready to run.
+pub struct Built {
+    pub world: World,
+    pub config: RunConfig,
+    pub summary: Summary,
+}
+
+/// The simulation block, checked.
+struct Sim {
+    r: f64,
+    d: f64,
+    h: f64,
+    end_time: f64,
+    frame_rate: f64,
+    gravity: [f64; 3],
+    time_step: TimeStepSettings,
+    max_speed: f64,
+    contact_distance: f64,
+    periodic: Periodic,
+}
+
+/// Check `simulation` (all but the pressure block).
+fn simulation(sim: &Simulation) -> Result<Sim, SceneError> {
+    let r = positive("simulation.particle_radius", sim.particle_radius)?;
+    let d = 2.0 * r;
+    let h = match sim.support_radius {
+        Some(h) => positive("simulation.support_radius", h)?,
+        None => 4.0 * r,
+    };
+    if h < 2.0 * r || h > 12.0 * r {
+        return Err(SceneError::at(
+            "simulation.support_radius",
+            format!(
+                "expected between 2r = {} and 12r = {} m, found {h}",
+                2.0 * r,
+                12.0 * r
+            ),
+        ));
+    }
+    let end_time = positive("simulation.end_time", sim.end_time)?;
+    let frame_rate = positive("simulation.frame_rate", sim.frame_rate)?;
+    let gravity = finite3("simulation.gravity", sim.gravity)?;
+    let time_step = time_step(sim)?;
+    let max_speed = positive("simulation.max_speed", sim.max_speed)?;
+    let contact_distance = sim.contact_distance;
+    if !(contact_distance.is_finite() && (0.0..1.0).contains(&contact_distance)) {
+        return Err(SceneError::at(
+            "simulation.contact_distance",
+            format!("expected a number of particle spacings in [0, 1), found {contact_distance}"),
+        ));
+    }
+    Ok(Sim {
+        r,
+        d,
+        h,
+        end_time,
+        frame_rate,
+        gravity,
+        time_step,
+        max_speed,
+        contact_distance,
+        periodic: periodic_axes(&sim.periodic, d, h)?,
+    })
+}
+
+fn time_step(sim: &Simulation) -> Result<TimeStepSettings, SceneError> {
+    let cfl = positive("simulation.time_step.cfl", sim.time_step.cfl)?;
+    if cfl > 1.0 {
+        return Err(SceneError::at(
+            "simulation.time_step.cfl",
+            format!("expected a number in (0, 1], found {cfl}"),
+        ));
+    }
+    let dt_min = positive("simulation.time_step.min", sim.time_step.min)?;
+    let dt_initial = positive("simulation.time_step.initial", sim.time_step.initial)?;
+    let growth = sim.time_step.growth;
+    if !(growth.is_finite() && growth >= 1.0) {
+        return Err(SceneError::at(
+            "simulation.time_step.growth",
+            format!("expected a number ≥ 1, found {growth}"),
+        ));
+    }
+    let dt_max = positive("simulation.time_step.max", sim.time_step.max)?;
+    if dt_max < dt_min {
+        return Err(SceneError::at(
+            "simulation.time_step.max",
+            format!("expected a value ≥ time_step.min = {dt_min}, found {dt_max}"),
+        ));
+    }
+    Ok(TimeStepSettings {
+        cfl: cfl as Real,
+        min: dt_min as Real,
+        max: dt_max as Real,
+        initial: dt_initial as Real,
+        growth: growth as Real,
+    })
+}
+
+/// What puts a material's methods in place: (material, rank, install).
+type Installs = Vec<(u16, u32, unisph::stage::Install)>;
+
+/// The materials, sorted by name, and what puts each one's methods in place.
+fn materials(scene: &Scene) -> Result<(Vec<Material>, Installs), SceneError> {
+    if scene.materials.is_empty() {
+        return Err(SceneError::at(
+            "materials",
+            "expected at least one material",
+        ));
+    }
+    if scene.materials.len() > u16::MAX as usize {
+        return Err(SceneError::at("materials", "too many materials"));
+    }
+    let mut materials = Vec::new();
+    let mut installs = Vec::new();
+    for (index, (name, value)) in scene.materials.iter().enumerate() {
+        let path = format!("materials.{name}");
+        let block = crate::schema::material(value, &path)?;
+        let density = positive(&join(&path, "density"), block.density)?;
+        let xsph = block.xsph;
+        if !(xsph.is_finite() && (0.0..=1.0).contains(&xsph)) {
+            return Err(SceneError::at(
+                join(&path, "xsph"),
+                format!("expected a number in [0, 1], found {xsph}"),
+            ));
+        }
+        let info = MaterialInfo { name, density };
+        let mut solid = false;
+        for (method, args) in &block.methods {
+            let slot_path = join(&path, method.slot().key);
+            let install = method
+                .configure(args, &info)
+                .map_err(|e| blocks::at(&slot_path, e))?;
+            solid |= method.slot().solid;
+            installs.push((index as u16, methods::rank(*method), install));
+        }
+        materials.push(Material {
+            name: name.clone(),
+            density: density as Real,
+            xsph: xsph as Real,
+            solid,
+        });
+    }
+    Ok((materials, installs))
+}
+
+/// Validate `scene` and build its world; mesh paths are relative to `dir`.
+pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError> {
+    let sim = simulation(&scene.simulation)?;
+    let (pressure, pressure_args) =
+        blocks::pressure(&scene.simulation.pressure, "simulation.pressure")?;
+    let (materials, installs) = materials(scene)?;
+    let implicit = pressure.kind() == PressureKind::Implicit;
+    let up = up_axis(sim.gravity);
+    let how = objects::Sampling {
+        dir,
+        materials: &materials,
+        spacing: sim.d,
+        up,
+        lattice_walls: implicit,
+        periodic: &sim.periodic,
+    };
+    let sampled = objects::sample_objects(&scene.objects, &how)?;
+    let g = sim.gravity.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let info = SceneInfo {
+        gravity: g,
+        fluid_height: sampled.high - sampled.low + sim.d,
+        max_initial_speed: sampled.fastest,
+    };
+    // The pressure solver is built once the objects are known (its defaults may depend on them).
+    let methods = Methods {
+        pressure: pressure
+            .build(&pressure_args, &info)
+            .map_err(|e| blocks::at("simulation.pressure", e))?,
+        materials: installs,
+    };
+    let pressure_desc = methods.pressure.describe();
+    let settings = Settings {
+        particle_radius: sim.r as Real,
+        support_radius: sim.h as Real,
+        kernel: match scene.simulation.kernel {
+            KernelName::CubicSpline => KernelKind::CubicSpline,
+            KernelName::WendlandC2 => KernelKind::WendlandC2,
+        },
+        gravity: vec3(sim.gravity),
+        time_step: sim.time_step,
+        reorder_interval: scene.simulation.reorder_interval,
+        max_speed: sim.max_speed as Real,
+        contact: unisph::contact::ContactGuard {
+            distance: sim.contact_distance as Real,
+            ..Default::default()
+        },
+        periodic: sim.periodic,
+    };
+    let objects::Sampled {
+        particles,
+        walls,
+        surface_of_surface,
+        surface_of_lattice,
+        mut bodies,
+        mut counts,
+        ..
+    } = sampled;
+    let boundary_particles = walls.surface.len() + walls.lattice.len();
+    let mut world = World::new(settings, materials.clone(), particles, walls, methods)
+        .map_err(|e| SceneError::at("", e.to_string()))?;
+    // Surface samples come first in the boundary set, then the lattice samples.
+    let mut surfaces = surface_of_surface;
+    surfaces.extend(surface_of_lattice);
+    world.boundary.set_surfaces(surfaces);
+    if sim.periodic.any() && !bodies.is_empty() {
+        return Err(SceneError::at(
+            "simulation.periodic",
+            "elastic bodies cannot live in a periodic domain yet: remove the periodic axes or the elastic objects",
+        ));
+    }
+    let left_out = if implicit {
+        leave_out_overlaps(&mut world, &materials, &mut bodies, &mut counts)?
+    } else {
+        0
+    };
+    world
+        .add_elastic_bodies(&bodies)
+        .map_err(|e| SceneError::at("objects", e.to_string()))?;
+    let attributes = attributes(&world, &scene.output.attributes)?;
+    let summary = Summary {
+        materials: materials
+            .iter()
+            .zip(&counts)
+            .map(|(m, &n)| (m.name.clone(), n, m.density as f64 * sim.d * sim.d * sim.d))
+            .collect(),
+        fluid_particles: world.particles.len(),
+        boundary_particles,
+        support_radius: sim.h,
+        spacing: sim.d,
+        pressure: pressure_desc,
+        left_out,
+        elastic_bodies: bodies.len(),
+        fixed_particles: bodies
+            .iter()
+            .map(|b| b.fixed.iter().filter(|&&f| f).count())
+            .sum(),
+        regularised_corrections: world.solids.regularised,
+    };
+    let config = RunConfig {
+        name: name.to_string(),
+        end_time: sim.end_time,
+        frame_rate: sim.frame_rate,
+        formats: dedup(&scene.output.formats),
+        attributes,
+    };
+    if config.formats.is_empty() {
+        return Err(SceneError::at(
+            "output.formats",
+            "expected at least one format (`vtu`, `ply`)",
+        ));
+    }
+    Ok(Built {
+        world,
+        config,
+        summary,
+    })
+}
+
+/// Under the implicit solvers, leave out the fluid particles that would start compressed (see
+/// `START_OVERLAP`); elastic bodies are kept whole (a hole would be a defect in the solid).
+/// Returns how many were left out.
+fn leave_out_overlaps(
+    world: &mut World,
+    materials: &[Material],
+    bodies: &mut [unisph::elasticity::ElasticBody],
+    counts: &mut [usize],
+) -> Result<usize, SceneError> {
+    let mut out = world.start_overlaps(START_OVERLAP);
+    let solid: Vec<bool> = materials.iter().map(|m| m.solid).collect();
+    for (o, &m) in out.iter_mut().zip(&world.particles.material) {
+        *o &= !solid[m as usize];
+    }
+    let mut left_out = 0;
+    for (i, _) in out.iter().enumerate().filter(|(_, &o)| o) {
+        counts[world.particles.material[i] as usize] -= 1;
+        left_out += 1;
+    }
+    if left_out > 0 && left_out == world.particles.len() {
+        return Err(SceneError::at(
+            "objects",
+            "every fluid particle would start compressed against a wall or other fluid: none is left",
+        ));
+    }
+    if left_out > 0 {
+        // Creation ids are renumbered in order over the kept particles.
+        let mut new_id = vec![0u32; out.len()];
+        let mut next = 0;
+        let by_id = world.particles.index_of_id();
+        for (id, &i) in by_id.iter().enumerate() {
+            new_id[id] = next;
+            next += (!out[i as usize]) as u32;
+        }
+        for b in bodies.iter_mut() {
+            b.ids.iter_mut().for_each(|id| *id = new_id[*id as usize]);
+        }
+        world.leave_out(&out);
+    }
+    Ok(left_out)
+}
+
+/// The output attributes, each a field of this world.
+fn attributes(world: &World, names: &[String]) -> Result<Vec<String>, SceneError> {
+    let here: Vec<&str> = world.fields().iter().map(|f| f.name).collect();
+    for (i, name) in names.iter().enumerate() {
+        if here.contains(&name.as_str()) {
+            continue;
+        }
+        let path = format!("output.attributes[{i}]");
+        if let Some((what, method)) = methods::field_owner(name) {
+            return Err(SceneError::at(
+                path,
+                format!(
+                    "`{name}` is written by the {what} `{method}`, which this scene does not use"
+                ),
+            ));
+        }
+        let all: Vec<&str> = methods::fields().iter().map(|f| f.name).collect();
+        return Err(SceneError::at(
+            path,
+            format!(
+                "unknown variant `{name}`, expected one of {}",
+                blocks::quoted(&all)
+            ),
+        ));
+    }
+    Ok(dedup(names))
+}
+
+/// The periodic axes: each period a whole number of spacings `d` and at least 2`h`.
+fn periodic_axes(axes: &PeriodicAxes, d: f64, h: f64) -> Result<Periodic, SceneError> {
+    let mut out = [None; 3];
+    for (a, (name, axis)) in [("x", axes.x), ("y", axes.y), ("z", axes.z)]
+        .into_iter()
+        .enumerate()
+    {
+        let Some([lo, hi]) = axis else { continue };
+        let path = format!("simulation.periodic.{name}");
+        if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+            return Err(SceneError::at(
+                &path,
+                format!("expected [min, max] with min < max, found [{lo}, {hi}]"),
+            ));
+        }
+        let cells = (hi - lo) / d;
+        if (cells - cells.round()).abs() > 1e-6 * cells.max(1.0) {
+            let n = cells.round().max(1.0);
+            return Err(SceneError::at(
+                &path,
+                format!(
+                    "the period {} m must be a whole number of particle spacings d = 2r = {d} m, e.g. max = {}",
+                    hi - lo,
+                    lo + n * d
+                ),
+            ));
+        }
+        if hi - lo < 2.0 * h {
+            return Err(SceneError::at(
+                &path,
+                format!(
+                    "the period {} m must be at least twice the support radius, {} m",
+                    hi - lo,
+                    2.0 * h
+                ),
+            ));
+        }
+        out[a] = Some((lo as Real, hi as Real));
+    }
+    Ok(Periodic::new(out))
+}

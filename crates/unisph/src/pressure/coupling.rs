@@ -1,0 +1,82 @@
+//! Phases that take part in the pressure iteration with rows of their own.
+//!
+//! The fluid rows of the constant-density solve are the dynamic particles (`system.rs`). A phase
+//! that must be pushed back by the fluid and push it in the same iteration (walls that carry a
+//! pressure of their own; rigid bodies, Gissler et al. 2019) adds rows through
+//! [`PressureCoupling`]: it builds them once per step from the fluid–boundary pairs, sets their
+//! source and diagonal when a solve begins, writes its unknowns into the boundary samples that
+//! carry them (the fluid feels them through G, `system.rs`), updates them after every fluid
+//! Jacobi sweep from the fluid's pressure accelerations and reports its own error, and may
+//! receive the forces the fluid exerts on its samples when the solve ends. The solve converges
+//! when the fluid and every coupled phase are within tolerance.
+
+use crate::neighbors::NeighborList;
+use crate::particles::Particles;
+use crate::periodic::Periodic;
+use crate::stage::{Stage, StepContext};
+use crate::{Real, Vec3};
+
+/// The coupled phases of a world.
+pub type Couplings = Vec<Box<dyn PressureCoupling>>;
+
+/// What a coupled phase reads when it builds its rows for a step.
+pub struct CouplingBuild<'a> {
+    pub ctx: &'a StepContext<'a>,
+    pub particles: &'a Particles,
+    /// w'(r)/r per fluid–boundary pair, aligned with `ctx.boundary_neighbors`.
+    pub pair_dw: &'a [Real],
+}
+
+/// The fluid side of an iteration: the positions the pair terms were evaluated at, and a velocity
+/// field (the predicted velocities when a solve begins, the pressure accelerations G q after a
+/// sweep).
+pub struct FluidView<'a> {
+    pub x: &'a [Vec3],
+    pub v: &'a [Vec3],
+    pub periodic: &'a Periodic,
+}
+
+/// Which solve a phase is asked to take part in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Solve {
+    /// The constant-density solve on the predicted velocities.
+    Density,
+    /// DFSPH's divergence-free solve on the current velocities.
+    Divergence,
+}
+
+/// A phase with rows of its own in the pressure iteration.
+pub trait PressureCoupling: Stage {
+    /// This step's rows, after the fluid rows are built.
+    fn build(&mut self, b: &CouplingBuild);
+
+    /// Start solve `solve` of a step of `dt`: its rows' sources from `fluid.v`, their unknowns
+    /// from `warm` × the last solution (q = p Δt²), written into `sample_q` per boundary sample.
+    /// Whether it has rows in this solve.
+    fn begin(
+        &mut self,
+        solve: Solve,
+        fluid: &FluidView,
+        dt: Real,
+        warm: Real,
+        sample_q: &mut [Real],
+    ) -> bool;
+
+    /// After a fluid sweep, with the fluid's G q in `fluid.v`: the residual and relaxed update of
+    /// its rows into their next unknowns; returns its error (mean compression of its rows).
+    fn update(&mut self, fluid: &FluidView, omega: Real) -> Real;
+
+    /// Take the updated unknowns for the next sweep (write them into `sample_q`).
+    fn accept(&mut self, sample_q: &mut [Real]);
+
+    /// The solve ended: keep the solution for the next warm start and clear `sample_q`.
+    fn end(&mut self, dt: Real, sample_q: &mut [Real]);
+
+    /// Whether it wants the forces the fluid exerts on the boundary samples (a moving body).
+    fn takes_forces(&self) -> bool {
+        false
+    }
+
+    /// The force on each boundary sample from the fluid's pressure over the solve (N).
+    fn receive(&mut self, _forces: &[Vec3], _boundary_neighbors: &NeighborList) {}
+}

@@ -1,0 +1,565 @@
+//! The discrete pressure Poisson operator shared by DFSPH and IISPH (METHODS.md §6, common pieces).
+//!
+//! Densities are in the volume form, ρ̃_i = ρ_i/ρ₀_i = V_i W(0) + Σ_j V_j W_ij + Σ_b V_b W_ib, which is
+//! a number density of rest volumes and so is robust to density ratios. Taking ρ̃_i = 1 as a
+//! constraint with multipliers λ_i = V_i p_i gives a momentum-conserving pressure acceleration
+//!
+//!   a_i = −(1/ρ₀_i) [ p_i g_i + Σ_j p_j V_j ∇W_ij ],   g_i = Σ_j V_j ∇W_ij + Σ_b V_b ∇W_ib,
+//!
+//! which is METHODS' a_i = −Σ_j V_j (κ_i + (ρ₀_j/ρ₀_i) κ_j) ∇W_ij − Σ_b V_b κ_i ∇W_ib with κ = p/ρ₀.
+//! The rate of change of ρ̃_i under velocities v (walls at rest) is
+//!
+//!   D_i(v) = Σ_j V_j (v_i − v_j)·∇W_ij + Σ_b V_b v_i·∇W_ib = v_i·g_i − Σ_j v_j·V_j ∇W_ij.
+//!
+//! Both solvers solve L q = s with L q = D(G q), G the acceleration above, for a scaled pressure q:
+//! q = p Δt² for the density solve (velocity change Δv = G(q)/Δt) and q = p Δt for the divergence
+//! solve (Δv = G(q)). In these units neither L nor the warm start depends on Δt.
+//!
+//! Boundary samples may carry unknowns of their own: a phase that takes part in the solve with
+//! rows of its own ([`PressureCoupling`], e.g. the lattice walls) writes them per sample into
+//! [`BoundaryPressure`], and G adds −q_b V_b ∇W_ib/ρ₀_i to each fluid neighbour i: the symmetric
+//! SPH pressure force between i and a sample with a pressure of its own.
+//!
+//! The pair terms V_j ∇W_ij are evaluated once per step and reused by every iteration, stored
+//! as one scalar per pair, V_j w'(r)/r, with the direction x_i − x_j rebuilt from the positions
+//! (which stay in cache: neighbours are close in the Z-sorted arrays). Against a 12 B vector per
+//! pair this saves 8 B per pair (peak memory of the 57 660-particle dam break 1007 → 785 B per
+//! particle) at the same speed: an iteration is bound by the neighbour gathers (≈ 5 cycles per
+//! pair and pass), not by streaming the lists.
+
+use rayon::prelude::*;
+
+use crate::kernel::Kernel;
+use crate::neighbors::NeighborList;
+use crate::parallel::{SharedMut, CHUNK};
+use crate::particles::Particles;
+use crate::periodic::{Open, PairVector, Periodic};
+use crate::pressure::coupling::{CouplingBuild, Couplings};
+use crate::stage::StepContext;
+use crate::{Real, Vec3};
+
+/// Per-step state of the pressure system, kept between steps only for its allocations.
+#[derive(Default, Clone)]
+pub struct PressureSystem {
+    /// V_j w'(r_ij)/r_ij for each dynamic pair, aligned with the neighbour list's indices:
+    /// V_j ∇W_ij = (x_i − x_j) × this.
+    pair_grad: Vec<Real>,
+    /// Positions the pair terms were evaluated at.
+    pub(crate) x: Vec<Vec3>,
+    /// g_i = Σ_j V_j ∇W_ij + Σ_b V_b ∇W_ib.
+    grad_sum: Vec<Vec3>,
+    /// 1 / |L_ii|, the Jacobi preconditioner (METHODS' α_i with the multiphase weights); 0 where
+    /// a particle has too few neighbours for its row to be meaningful.
+    pub(crate) inv_diag: Vec<Real>,
+    /// 1/ρ₀_i.
+    inv_rest_density: Vec<Real>,
+    /// Neighbours (dynamic + boundary) per particle.
+    pub neighbor_count: Vec<u32>,
+    /// Solver scratch: pressure acceleration G q, source, unknown.
+    pub(crate) accel: Vec<Vec3>,
+    pub(crate) source: Vec<Real>,
+    pub(crate) unknown: Vec<Real>,
+    pub(crate) next: Vec<Real>,
+    /// The unknowns boundary samples carry in the current solve.
+    pub(crate) boundary: BoundaryPressure,
+    /// Which coupled phases have rows in the current solve.
+    pub(crate) coupled: Vec<bool>,
+    /// Periodic axes of the positions in `x`.
+    pub(crate) periodic: Periodic,
+}
+
+/// Pressure unknowns carried by boundary samples: what a coupled phase's rows exert on the fluid.
+#[derive(Default, Clone)]
+pub struct BoundaryPressure {
+    /// V_b ∇W_ib per fluid–boundary pair (aligned with that list), when a phase is coupled.
+    pub(crate) pair: Vec<Vec3>,
+    /// w'(r)/r per fluid–boundary pair, for the coupled phases' own rows.
+    pub(crate) pair_dw: Vec<Real>,
+    /// q_b per boundary sample (zero where no row is), written by the coupled phases.
+    pub(crate) q: Vec<Real>,
+    /// Whether any coupled phase has rows in the current solve.
+    pub(crate) active: bool,
+}
+
+/// Neighbours beyond `EDGE` × the support radius are not counted as neighbours (their weight is
+/// below 10⁻⁸ W(0) under the cubic spline).
+const EDGE: Real = 0.999;
+
+impl PressureSystem {
+    /// Evaluate the pair terms, g_i and the diagonal for the current positions, then the
+    /// coupled phases' rows.
+    pub fn build(&mut self, ctx: &StepContext, p: &Particles, couplings: &mut Couplings) {
+        crate::with_kernel!(ctx.kernel, ctx.support, |k| {
+            self.build_rows(k, ctx, p);
+            self.build_boundary(k, ctx, p, couplings);
+        })
+    }
+
+    fn build_rows<K: Kernel>(&mut self, k: &K, ctx: &StepContext, p: &Particles) {
+        let (ff, fb, b, per) = (
+            ctx.neighbors,
+            ctx.boundary_neighbors,
+            ctx.boundary,
+            ctx.periodic,
+        );
+        self.periodic = *per;
+        let n = p.len();
+        let (x, vol, mass) = (&p.x, &p.rest_volume, &p.mass);
+        self.pair_grad.resize(ff.indices.len(), 0.0);
+        let pair = SharedMut::new(&mut self.pair_grad);
+        let h = k.support();
+        (0..n).into_par_iter().with_min_len(CHUNK).for_each(|i| {
+            let start = ff.offsets[i] as usize;
+            for (k_off, &j) in ff.of(i).iter().enumerate() {
+                let j = j as usize;
+                let r = per.delta(x[i], x[j]).length();
+                let scale = if r < 1e-9 || r >= h {
+                    0.0
+                } else {
+                    vol[j] * k.dw(r) / r
+                };
+                // SAFETY: particle i writes only its own row of the CSR list.
+                unsafe { pair.write(start + k_off, scale) };
+            }
+        });
+        self.x.clear();
+        self.x.extend_from_slice(x);
+        let pair_grad = &self.pair_grad;
+        let rows: Vec<(Vec3, Real, u32)> = (0..n)
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|i| {
+                let row = &pair_grad[ff.offsets[i] as usize..ff.offsets[i + 1] as usize];
+                let mut g = Vec3::ZERO;
+                let mut self_term = 0.0;
+                // Neighbours counted for the deficiency rules: those inside the support, not on
+                // its edge. A lattice neighbour at exactly h (2d on a cubic lattice, weight 0) fell
+                // inside or outside the search radius by rounding: on a fresh block only 240 of the
+                // 900 particles of its top layer counted as deficient.
+                let (mut count, inner) = (0u32, (EDGE * h) * (EDGE * h));
+                for (&sc, &j) in row.iter().zip(ff.of(i)) {
+                    let r = per.delta(x[i], x[j as usize]);
+                    let gv = r * sc;
+                    g += gv;
+                    self_term += gv.length_squared() / mass[j as usize];
+                    count += (r.length_squared() < inner) as u32;
+                }
+                for &bj in fb.of(i) {
+                    let bj = bj as usize;
+                    let r = per.delta(x[i], b.x[bj]);
+                    g += k.grad(r) * b.volume[bj];
+                    count += (r.length_squared() < inner) as u32;
+                }
+                let rho0 = p.rest_density[i];
+                let diag = g.length_squared() / rho0 + vol[i] * self_term;
+                // |L_ii| of a full neighbourhood is ~1/(ρ₀ h²); far below it the row is empty.
+                let inv = if diag * rho0 * h * h > 1e-6 {
+                    1.0 / diag
+                } else {
+                    0.0
+                };
+                (g, inv, count)
+            })
+            .collect();
+        self.grad_sum.clear();
+        self.grad_sum.extend(rows.iter().map(|r| r.0));
+        self.inv_diag.clear();
+        self.inv_diag.extend(rows.iter().map(|r| r.1));
+        self.neighbor_count.clear();
+        self.neighbor_count.extend(rows.iter().map(|r| r.2));
+        self.inv_rest_density.clear();
+        self.inv_rest_density
+            .par_extend(p.rest_density.par_iter().map(|&r| 1.0 / r));
+        self.accel.resize(n, Vec3::ZERO);
+        self.source.resize(n, 0.0);
+    }
+
+    /// The fluid–boundary pair terms and the coupled phases' rows, if any phase is coupled.
+    fn build_boundary<K: Kernel>(
+        &mut self,
+        k: &K,
+        ctx: &StepContext,
+        p: &Particles,
+        couplings: &mut Couplings,
+    ) {
+        let (fb, b, per) = (ctx.boundary_neighbors, ctx.boundary, self.periodic);
+        let bp = &mut self.boundary;
+        bp.pair.clear();
+        bp.q.clear();
+        bp.q.resize(b.len(), 0.0);
+        bp.active = false;
+        if couplings.is_empty() {
+            return;
+        }
+        let (x, h) = (&p.x, k.support());
+        let grad_of = |i: usize, bj: usize| {
+            let r = per.delta(x[i], b.x[bj]).length();
+            if r < 1e-9 || r >= h {
+                0.0
+            } else {
+                k.dw(r) / r
+            }
+        };
+        // w'(r)/r once per pair, for both sides of the pair terms.
+        let mut dw = std::mem::take(&mut bp.pair_dw);
+        dw.resize(fb.indices.len(), 0.0);
+        let mut pair = std::mem::take(&mut bp.pair);
+        pair.resize(fb.indices.len(), Vec3::ZERO);
+        let (shared, shared_dw) = (SharedMut::new(&mut pair), SharedMut::new(&mut dw));
+        (0..p.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .for_each(|i| {
+                let s0 = fb.offsets[i] as usize;
+                for (slot, &bj) in fb.of(i).iter().enumerate() {
+                    let bj = bj as usize;
+                    let d = grad_of(i, bj);
+                    // SAFETY: particle i writes only its own row of the CSR list.
+                    unsafe {
+                        shared.write(s0 + slot, per.delta(x[i], b.x[bj]) * (b.volume[bj] * d));
+                        shared_dw.write(s0 + slot, d);
+                    }
+                }
+            });
+        bp.pair = pair;
+        bp.pair_dw = dw;
+        let build = CouplingBuild {
+            ctx,
+            particles: p,
+            pair_dw: &bp.pair_dw,
+        };
+        for c in couplings.iter_mut() {
+            c.build(&build);
+        }
+    }
+
+    /// D_i(v) = v_i·g_i − Σ_j v_j·V_j ∇W_ij: the rate of change of ρ̃_i (1/s).
+    #[inline(always)]
+    pub(crate) fn divergence_of(&self, ff: &NeighborList, v: &[Vec3], i: usize) -> Real {
+        if self.periodic.any() {
+            self.divergence_with(&self.periodic, ff, v, i)
+        } else {
+            self.divergence_with(&Open, ff, v, i)
+        }
+    }
+
+    #[inline(always)]
+    fn divergence_with<P: PairVector>(
+        &self,
+        per: &P,
+        ff: &NeighborList,
+        v: &[Vec3],
+        i: usize,
+    ) -> Real {
+        let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
+        let x = &self.x;
+        let xi = x[i];
+        let mut d = v[i].dot(self.grad_sum[i]);
+        for (&sc, &j) in self.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
+            let j = j as usize;
+            d -= v[j].dot(per.delta(xi, x[j])) * sc;
+        }
+        d
+    }
+
+    /// D(v) for every particle.
+    pub fn divergence(&self, ff: &NeighborList, v: &[Vec3], out: &mut Vec<Real>) {
+        out.resize(v.len(), 0.0);
+        out.par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, o)| *o = self.divergence_of(ff, v, i));
+    }
+
+    /// Set the source s_i = f(i, D_i(v)).
+    pub fn set_source(
+        &mut self,
+        ff: &NeighborList,
+        v: &[Vec3],
+        f: impl Fn(usize, Real) -> Real + Sync,
+    ) {
+        let mut source = std::mem::take(&mut self.source);
+        self.divergence(ff, v, &mut source);
+        source
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, s)| *s = f(i, *s));
+        self.source = source;
+    }
+
+    /// A warm start q_i = max(scale · previous_i, 0), zero where a row is empty.
+    pub fn warm_start(&self, previous: &[Real], scale: Real, q: &mut Vec<Real>) {
+        q.clear();
+        q.par_extend(
+            previous
+                .par_iter()
+                .zip(self.inv_diag.par_iter())
+                .map(|(&x, &inv)| if inv > 0.0 { (scale * x).max(0.0) } else { 0.0 }),
+        );
+    }
+
+    /// G(q)_i = −(q_i g_i + Σ_j q_j V_j ∇W_ij + Σ_b q_b V_b ∇W_ib)/ρ₀_i into `self.accel` (the
+    /// boundary term only while a coupled phase has rows in the solve).
+    pub fn gradient(&mut self, ff: &NeighborList, fb: &NeighborList, q: &[Real]) {
+        let per = self.periodic;
+        if per.any() {
+            self.gradient_with(&per, ff, fb, q)
+        } else {
+            self.gradient_with(&Open, ff, fb, q)
+        }
+    }
+
+    fn gradient_with<P: PairVector>(
+        &mut self,
+        per: &P,
+        ff: &NeighborList,
+        fb: &NeighborList,
+        q: &[Real],
+    ) {
+        let walls = self.boundary.active;
+        let (wall_pair, qb) = (&self.boundary.pair, &self.boundary.q);
+        let (pair, gs, inv_rho0, x) = (
+            &self.pair_grad,
+            &self.grad_sum,
+            &self.inv_rest_density,
+            &self.x,
+        );
+        self.accel
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, a)| {
+                let (s, e) = (ff.offsets[i] as usize, ff.offsets[i + 1] as usize);
+                let xi = x[i];
+                let mut acc = gs[i] * q[i];
+                for (&sc, &j) in pair[s..e].iter().zip(&ff.indices[s..e]) {
+                    let j = j as usize;
+                    acc += per.delta(xi, x[j]) * (sc * q[j]);
+                }
+                if walls {
+                    let (s, e) = (fb.offsets[i] as usize, fb.offsets[i + 1] as usize);
+                    for (&gv, &bj) in wall_pair[s..e].iter().zip(&fb.indices[s..e]) {
+                        acc += gv * qb[bj as usize];
+                    }
+                }
+                *a = -acc * inv_rho0[i];
+            });
+    }
+
+    /// The reaction of the fluid on each boundary sample of the last solve, m_i-weighted: the
+    /// velocity change G(q) gives particle i, from sample b, −(q_i + q_b) V_b ∇W_ib/ρ₀_i; the sample
+    /// takes the opposite momentum m_i (q_i + q_b) V_b ∇W_ib/ρ₀_i, times `scale` (1/Δt² for the
+    /// forces of a density solve in q = p Δt², 1/Δt for a divergence solve). Summed per sample in
+    /// fluid order (sequential: deterministic).
+    pub fn boundary_reaction(
+        &self,
+        fb: &NeighborList,
+        mass: &[Real],
+        q: &[Real],
+        scale: Real,
+        out: &mut Vec<Vec3>,
+    ) {
+        let bp = &self.boundary;
+        out.clear();
+        out.resize(bp.q.len(), Vec3::ZERO);
+        if bp.pair.len() != fb.indices.len() {
+            return;
+        }
+        for i in 0..q.len() {
+            let (s, e) = (fb.offsets[i] as usize, fb.offsets[i + 1] as usize);
+            let w = mass[i] * self.inv_rest_density[i] * scale;
+            for (&gv, &bj) in bp.pair[s..e].iter().zip(&fb.indices[s..e]) {
+                let bj = bj as usize;
+                out[bj] += gv * ((q[i] + bp.q[bj]) * w);
+            }
+        }
+    }
+
+    /// Bytes held, for memory estimates.
+    pub fn bytes(&self) -> usize {
+        let v = std::mem::size_of::<Vec3>();
+        let r = std::mem::size_of::<Real>();
+        self.pair_grad.capacity() * r
+            + self.x.capacity() * v
+            + (self.grad_sum.capacity() + self.accel.capacity()) * v
+            + (self.inv_diag.capacity() + self.inv_rest_density.capacity()) * r
+            + (self.source.capacity() + self.next.capacity() + self.unknown.capacity()) * r
+            + self.neighbor_count.capacity() * 4
+            + self.boundary.pair.capacity() * v
+            + (self.boundary.q.capacity() + self.boundary.pair_dw.capacity()) * r
+    }
+
+    /// Bytes per particle the system holds at `pairs` dynamic neighbours per particle.
+    pub fn bytes_per_particle(pairs: usize) -> usize {
+        let (r, v) = (std::mem::size_of::<Real>(), std::mem::size_of::<Vec3>());
+        // pair scalars; x, g_i, G q; 1/|L_ii|, 1/ρ₀, source, unknown, next; counts
+        pairs * r + 3 * v + 5 * r + 4
+    }
+}
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::boundary::{BoundarySet, LatticeWalls};
+    use crate::kernel::CubicSpline;
+    use crate::pressure::coupling::Couplings;
+    use crate::stage::testing::Fixture;
+
+    /// A jittered 8³ lattice of two materials (ρ₀ 1000 and 3000), no walls.
+    pub(crate) fn block() -> (Particles, CubicSpline, Real) {
+        let d = 0.1;
+        let mut p = Particles::default();
+        let mut seed = 1u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        for i in 0..8 {
+            for j in 0..8 {
+                for k in 0..8 {
+                    let x = Vec3::new(i as Real, j as Real, k as Real) * d
+                        + Vec3::new(rnd(), rnd(), rnd()) * (0.2 * d);
+                    let rho0 = if i < 4 { 1000.0 } else { 3000.0 };
+                    p.push(x, Vec3::ZERO, rho0 * d * d * d, rho0, (i >= 4) as u16);
+                }
+            }
+        }
+        (p, CubicSpline::new(2.0 * d), d)
+    }
+
+    /// The fixture of `p` without walls, its system built.
+    fn built(
+        p: &Particles,
+        k: &CubicSpline,
+        d: Real,
+        materials: usize,
+    ) -> (Fixture, PressureSystem) {
+        let f = Fixture::new(p, k, d, BoundarySet::default(), materials);
+        let mut sys = PressureSystem::default();
+        sys.build(&f.ctx(0.0), p, &mut Vec::new());
+        (f, sys)
+    }
+
+    fn number_density(p: &Particles, k: &CubicSpline) -> Vec<f64> {
+        (0..p.len())
+            .map(|i| {
+                (0..p.len())
+                    .map(|j| (p.rest_volume[j] * k.value(p.x[i] - p.x[j])) as f64)
+                    .sum()
+            })
+            .collect()
+    }
+
+    // The deficiency rules count neighbours inside the support: on an exact lattice at h = 2d,
+    // the neighbours at exactly 2d (weight 0) must not count, whatever the rounding puts them on
+    // either side of the search radius. Interior 26 (the 3 × 3 × 3 cube), top face 17.
+    #[test]
+    fn neighbour_counts_leave_out_the_support_edge() {
+        for d in [0.02 as Real, 0.1, 0.0125] {
+            let mut p = Particles::default();
+            for i in 0..7 {
+                for j in 0..7 {
+                    for k in 0..7 {
+                        let x = Vec3::new(i as Real, j as Real, k as Real) * d;
+                        p.push(x, Vec3::ZERO, 1000.0 * d * d * d, 1000.0, 0);
+                    }
+                }
+            }
+            let k = CubicSpline::new(2.0 * d);
+            let (_, sys) = built(&p, &k, d, 1);
+            let at = |i: usize, j: usize, l: usize| sys.neighbor_count[(i * 7 + j) * 7 + l];
+            assert_eq!(at(3, 3, 3), 26, "interior, d = {d}");
+            assert_eq!(at(3, 6, 3), 17, "top face, d = {d}");
+        }
+    }
+
+    // L q = D(G q) is the first-order change of ρ̃ when particles move by G q: the operator the
+    // solvers invert is the linearisation of the constraint they enforce.
+    #[test]
+    fn operator_is_the_linearised_density_change() {
+        let (mut p, k, d) = block();
+        let (f, mut sys) = built(&p, &k, d, 2);
+        let q: Vec<Real> = (0..p.len()).map(|i| ((i * 7919) % 13) as Real).collect();
+        sys.gradient(&f.neighbors, &f.boundary_neighbors, &q);
+        let disp = sys.accel.clone();
+        let mut lq = Vec::new();
+        sys.divergence(&f.neighbors, &disp, &mut lq);
+        let before = number_density(&p, &k);
+        let eps = 1e-4 / disp.iter().map(|a| a.length()).fold(0.0, Real::max);
+        for (x, a) in p.x.iter_mut().zip(&disp) {
+            *x += *a * eps;
+        }
+        let after = number_density(&p, &k);
+        let scale = lq.iter().map(|v| v.abs()).fold(0.0, Real::max) as f64;
+        for i in 0..p.len() {
+            let fd = (after[i] - before[i]) / eps as f64;
+            assert!(
+                (fd - lq[i] as f64).abs() < 0.02 * scale,
+                "{i}: {fd} vs {}",
+                lq[i]
+            );
+        }
+    }
+
+    // Pressure forces between particles are equal and opposite: Σ m_i (G q)_i = 0.
+    #[test]
+    fn pressure_forces_conserve_momentum_across_density_ratios() {
+        let (p, k, d) = block();
+        let (f, mut sys) = built(&p, &k, d, 2);
+        let q: Vec<Real> = (0..p.len()).map(|i| 1.0 + (i % 5) as Real).collect();
+        sys.gradient(&f.neighbors, &f.boundary_neighbors, &q);
+        let total: Vec3 = (0..p.len()).map(|i| sys.accel[i] * p.mass[i]).sum();
+        let scale: Real = (0..p.len())
+            .map(|i| (sys.accel[i] * p.mass[i]).length())
+            .sum();
+        assert!(total.length() < 1e-5 * scale, "{total} vs {scale}");
+    }
+
+    /// The block lifted one spacing above a 2-layer lattice wall, and the wall.
+    pub(crate) fn block_on_a_wall() -> (Particles, CubicSpline, Real, BoundarySet) {
+        let (mut p, k, d) = block();
+        for x in p.x.iter_mut() {
+            x.y += d;
+        }
+        let mut wall = Vec::new();
+        for l in 0..2 {
+            for i in -2..10 {
+                for j in -2..10 {
+                    wall.push(Vec3::new(i as Real * d, -(l as Real) * d, j as Real * d));
+                }
+            }
+        }
+        let b = BoundarySet::with_lattice(Vec::new(), wall, d * d * d, &k, Periodic::none());
+        (p, k, d, b)
+    }
+
+    // What the fluid gains from the walls, the walls lose: with pressures on the fluid and on the
+    // boundary samples, Σ_i m_i (G q)_i + Σ_b f_b = 0 for the reactions f_b a coupled phase
+    // receives (the fluid–fluid forces cancel on their own).
+    #[test]
+    fn boundary_reactions_balance_the_fluid_momentum() {
+        let (p, k, d, b) = block_on_a_wall();
+        let f = Fixture::new(&p, &k, d, b, 2);
+        let mut sys = PressureSystem::default();
+        let mut couplings: Couplings = vec![Box::new(LatticeWalls::default())];
+        sys.build(&f.ctx(0.0), &p, &mut couplings);
+        let q: Vec<Real> = (0..p.len()).map(|i| 1.0 + (i % 7) as Real).collect();
+        for (bq, s) in sys.boundary.q.iter_mut().zip(0..) {
+            *bq = 0.5 + (s % 3) as Real;
+        }
+        sys.boundary.active = true;
+        sys.gradient(&f.neighbors, &f.boundary_neighbors, &q);
+        let fluid: Vec3 = (0..p.len()).map(|i| sys.accel[i] * p.mass[i]).sum();
+        let mut reaction = Vec::new();
+        sys.boundary_reaction(&f.boundary_neighbors, &p.mass, &q, 1.0, &mut reaction);
+        let walls: Vec3 = reaction.iter().copied().sum();
+        let scale: Real = reaction.iter().map(|r| r.length()).sum();
+        assert!(fluid.y > 0.0, "the walls push the fluid up: {fluid}");
+        assert!(
+            (fluid + walls).length() < 1e-4 * scale,
+            "fluid {fluid}, walls {walls} (scale {scale})"
+        );
+    }
+}
