@@ -3,6 +3,10 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::files_under;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -296,23 +300,6 @@ fn malformed_scenes_are_refused_with_their_path() {
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("dynamic particles   125"), "{text}");
-}
-
-fn files_under(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 #[test]

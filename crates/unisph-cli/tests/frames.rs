@@ -8,7 +8,11 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::files_under;
+
+use std::path::Path;
 use std::process::Command;
 
 fn manifest() -> &'static Path {
@@ -21,23 +25,6 @@ fn fnv1a(hash: &mut u64, bytes: &[u8]) {
         *hash ^= u64::from(b);
         *hash = hash.wrapping_mul(0x0100_0000_01b3);
     }
-}
-
-fn files_under(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 /// Run `scene` to `end_time` on `threads` threads; the hash of every file written (names and

@@ -384,7 +384,11 @@ impl Args {
         let i = self.spec.params.iter().position(|p| p.key == key);
         // A method asking for a parameter it did not declare is a programming error, caught by
         // the debug builds of its tests; a release build reads it as absent.
-        debug_assert!(i.is_some(), "{} declares no parameter `{key}`", self.spec.name);
+        debug_assert!(
+            i.is_some(),
+            "{} declares no parameter `{key}`",
+            self.spec.name
+        );
         i.map_or(Value::Absent, |i| self.values[i])
     }
 

@@ -249,6 +249,53 @@ pub struct Stages {
     pub filters: Vec<Box<dyn Filter>>,
 }
 
+/// A method's parameters per material: `None` for the materials that use another one.
+#[derive(Clone, Debug)]
+pub struct ByMaterial<T>(Vec<Option<T>>);
+
+impl<T> Default for ByMaterial<T> {
+    fn default() -> Self {
+        Self(Vec::new())
+    }
+}
+
+impl<T: Copy> ByMaterial<T> {
+    /// Material `index` (of `count`) uses the method with `value`.
+    pub fn set(&mut self, index: u16, count: usize, value: T) {
+        self.0.resize_with(count.max(index as usize + 1), || None);
+        self.0[index as usize] = Some(value);
+    }
+
+    /// Material `m`'s parameters, if it uses the method.
+    #[inline(always)]
+    pub fn get(&self, m: u16) -> Option<T> {
+        self.0.get(m as usize).copied().flatten()
+    }
+
+    #[inline(always)]
+    pub fn uses(&self, m: u16) -> bool {
+        self.get(m).is_some()
+    }
+
+    /// Whether no material uses it.
+    pub fn is_empty(&self) -> bool {
+        self.0.iter().all(Option::is_none)
+    }
+
+    /// The parameters of the materials that use it, and those materials.
+    pub fn iter(&self) -> impl Iterator<Item = (u16, T)> + '_ {
+        self.0
+            .iter()
+            .enumerate()
+            .filter_map(|(m, t)| t.map(|t| (m as u16, t)))
+    }
+
+    /// How many of the particles (by their materials) use it.
+    pub fn members(&self, material: &[u16]) -> usize {
+        material.iter().filter(|&&m| self.uses(m)).count()
+    }
+}
+
 /// A slot of a material that scenes fill with one method (`"viscosity": {"method": ...}`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SlotSpec {

@@ -14,16 +14,14 @@
 
 use rayon::prelude::*;
 
-use crate::boundary::BoundarySet;
-use crate::elasticity::Solids;
 use crate::kernel::Kernel;
 use crate::neighbors::z_order;
 use crate::parallel::{self, CHUNK};
+use crate::particles::Particles;
 use crate::profile::Profile;
-use crate::stage::Material;
 use crate::stage::{LimitContext, StageRun, StepContext};
 use crate::timestep::{tightest, Limit};
-use crate::world::{Neighborhood, Settings, World};
+use crate::world::{Pipeline, World};
 use crate::{Real, SimError, Vec3};
 
 impl World {
@@ -77,17 +75,7 @@ impl World {
         }) / p.len().max(1) as f64) as Real;
         // Before Δt: the pressure solver's factors and divergence solve, the explicit forces.
         {
-            let World {
-                settings,
-                materials,
-                particles: p,
-                boundary,
-                solids,
-                neighbors,
-                pipeline: pl,
-                ..
-            } = &mut *self;
-            let ctx = context(settings, neighbors, boundary, solids, materials, 0.0);
+            let (ctx, p, pl) = self.parts(0.0);
             let mut run = StageRun {
                 profile: prof,
                 stats: &mut stats,
@@ -119,17 +107,7 @@ impl World {
         self.last_limit_reason = limit.reason;
         // Over Δt: the velocity solves, the pressure solve, the filters, the positions.
         {
-            let World {
-                settings,
-                materials,
-                particles: p,
-                boundary,
-                solids,
-                neighbors,
-                pipeline: pl,
-                ..
-            } = &mut *self;
-            let ctx = context(settings, neighbors, boundary, solids, materials, dt);
+            let (ctx, p, pl) = self.parts(dt);
             let mut run = StageRun {
                 profile: prof,
                 stats: &mut stats,
@@ -151,6 +129,35 @@ impl World {
         }
         self.stats = stats;
         Ok(dt)
+    }
+
+    /// The world taken apart for a step of `dt`: the context every stage reads, and the
+    /// particles and the pipeline the stages change.
+    fn parts(&mut self, dt: Real) -> (StepContext<'_>, &mut Particles, &mut Pipeline) {
+        let World {
+            settings,
+            materials,
+            particles,
+            boundary,
+            solids,
+            neighbors,
+            pipeline,
+            ..
+        } = self;
+        let ctx = StepContext {
+            kernel: settings.kernel,
+            support: settings.support_radius,
+            spacing: 2.0 * settings.particle_radius,
+            gravity: settings.gravity,
+            periodic: &settings.periodic,
+            neighbors: &neighbors.fluid,
+            boundary,
+            boundary_neighbors: &neighbors.boundary,
+            solids,
+            materials,
+            dt,
+        };
+        (ctx, particles, pipeline)
     }
 
     pub(crate) fn search(&mut self, prof: &mut Profile) {
@@ -303,29 +310,5 @@ impl World {
             field,
             value,
         })
-    }
-}
-
-/// The context every stage reads, for a step of `dt`.
-fn context<'a>(
-    settings: &'a Settings,
-    neighbors: &'a Neighborhood,
-    boundary: &'a BoundarySet,
-    solids: &'a Solids,
-    materials: &'a [Material],
-    dt: Real,
-) -> StepContext<'a> {
-    StepContext {
-        kernel: settings.kernel,
-        support: settings.support_radius,
-        spacing: 2.0 * settings.particle_radius,
-        gravity: settings.gravity,
-        periodic: &settings.periodic,
-        neighbors: &neighbors.fluid,
-        boundary,
-        boundary_neighbors: &neighbors.boundary,
-        solids,
-        materials,
-        dt,
     }
 }

@@ -25,7 +25,7 @@ use crate::parallel::CHUNK;
 use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::profile::Profile;
 use crate::report::{ReportSpec, SolveReport};
-use crate::stage::{Install, MaterialInfo, MaterialMethod, SlotSpec};
+use crate::stage::{ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec};
 use crate::{Mat3, Mat3A, Quat, Real, Vec3, Vec3A};
 
 pub const SPEC: MethodSpec = MethodSpec {
@@ -143,7 +143,7 @@ fn trace(m: Mat3) -> Real {
 /// that warm-start the CG, the rest blocks of the preconditioner and the solve's scratch.
 #[derive(Default)]
 pub struct Implicit {
-    by_material: Vec<Option<Peer2018>>,
+    by_material: ByMaterial<Peer2018>,
     /// Rotation R per solid, the warm start of the next extraction.
     pub rotation: Vec<Quat>,
     /// Each solid's acceleration from the last implicit step and from the one before, and the
@@ -166,8 +166,7 @@ pub struct Implicit {
 
 impl Implicit {
     fn set(&mut self, index: u16, materials: usize, params: Peer2018) {
-        self.by_material.resize(materials, None);
-        self.by_material[index as usize] = Some(params);
+        self.by_material.set(index, materials, params);
     }
 }
 
@@ -188,7 +187,7 @@ impl ElasticModel for Implicit {
         dt: Real,
         prof: &mut Profile,
     ) -> Option<SolveReport> {
-        let method = self.by_material[group.material as usize]?;
+        let method = self.by_material.get(group.material)?;
         let n = solids.len();
         for m in [&mut self.rotated_correction, &mut self.inverse_blocks] {
             m.resize(n, Mat3::IDENTITY);
@@ -394,7 +393,7 @@ impl Implicit {
     fn rest_blocks(&self, solids: &Solids) -> Vec<(Mat3, Mat3)> {
         let mut out = vec![(Mat3::ZERO, Mat3::ZERO); solids.len()];
         for g in &solids.groups {
-            let Some(m) = self.by_material.get(g.material as usize).copied().flatten() else {
+            let Some(m) = self.by_material.get(g.material) else {
                 continue;
             };
             let (mu, lambda) = m.elastic.lame();

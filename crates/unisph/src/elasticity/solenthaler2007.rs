@@ -19,7 +19,7 @@ use crate::parallel::CHUNK;
 use crate::params::{Args, MethodSpec, ParamError};
 use crate::profile::Profile;
 use crate::report::SolveReport;
-use crate::stage::{Install, MaterialInfo, MaterialMethod, SlotSpec};
+use crate::stage::{ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec};
 use crate::{Mat3, Mat3A, Real, Vec3};
 
 pub const SPEC: MethodSpec = MethodSpec {
@@ -54,8 +54,7 @@ impl MaterialMethod for Method {
             let model = b
                 .solve(ElasticSolids::default)
                 .model::<Explicit>(index, setup.materials.len());
-            model.by_material.resize(setup.materials.len(), None);
-            model.by_material[index as usize] = Some(params);
+            model.by_material.set(index, setup.materials.len(), params);
         }))
     }
 }
@@ -63,7 +62,7 @@ impl MaterialMethod for Method {
 /// The explicit step of every Solenthaler 2007 material.
 #[derive(Default)]
 pub struct Explicit {
-    by_material: Vec<Option<Solenthaler2007>>,
+    by_material: ByMaterial<Solenthaler2007>,
 }
 
 impl ElasticModel for Explicit {
@@ -78,17 +77,13 @@ impl ElasticModel for Explicit {
         _dt: Real,
         prof: &mut Profile,
     ) -> Option<SolveReport> {
-        let method = self.by_material[group.material as usize]?;
+        let method = self.by_material.get(group.material)?;
         prof.time("elasticity/explicit", || step(solids, group, &method, g));
         None
     }
 
     fn explicit_time_step(&self, group: &Group, cfl: Real, spacing: Real) -> Option<Real> {
-        let m = self
-            .by_material
-            .get(group.material as usize)
-            .copied()
-            .flatten()?;
+        let m = self.by_material.get(group.material)?;
         Some(cfl * spacing / m.elastic.p_wave_speed(group.rest_density))
     }
 

@@ -10,8 +10,8 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
 use crate::pressure::{
-    advance_velocity, permute_state, retain_state, Couplings, PressureKind, PressureMethod,
-    PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
+    advance_velocity, density_pressure_field, permute_state, retain_state, Couplings, PressureKind,
+    PressureMethod, PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
 };
 use crate::report::{ErrorKind, ReportSpec};
 use crate::stage::{Stage, StageRun, StepContext};
@@ -194,11 +194,7 @@ impl Stage for Dfsph {
     }
 
     fn field(&self, name: &str, p: &Particles) -> Option<crate::field::FieldValues> {
-        (name == DENSITY_PRESSURE.name).then(|| {
-            let mut v = self.density_warm_start.clone();
-            v.resize(p.len(), 0.0);
-            crate::field::FieldValues::Scalar(v)
-        })
+        density_pressure_field(name, &self.density_warm_start, p)
     }
 }
 

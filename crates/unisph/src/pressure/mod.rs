@@ -142,3 +142,17 @@ pub const DENSITY_PRESSURE: FieldSpec = FieldSpec {
     kind: FieldKind::Scalar,
     ply_prefix: "",
 };
+
+/// The field `name` of an implicit solver whose last density-solve pressure per particle is
+/// `pressure` (empty before the first solve: zeros).
+pub(crate) fn density_pressure_field(
+    name: &str,
+    pressure: &[Real],
+    p: &Particles,
+) -> Option<crate::field::FieldValues> {
+    (name == DENSITY_PRESSURE.name).then(|| {
+        let mut v = pressure.to_vec();
+        v.resize(p.len(), 0.0);
+        crate::field::FieldValues::Scalar(v)
+    })
+}

@@ -19,8 +19,8 @@ use crate::linsolve::CgSettings;
 use crate::neighbors::NeighborList;
 use crate::params::{Param, Range};
 use crate::particles::Particles;
-use crate::report::{ErrorKind, ReportSpec};
-use crate::stage::SlotSpec;
+use crate::report::{ErrorKind, ReportSpec, SolveReport};
+use crate::stage::{ByMaterial, SlotSpec, StageRun};
 use crate::{Real, Vec3};
 
 /// The `viscosity` slot of a material.
@@ -58,11 +58,11 @@ pub(crate) struct Members {
 }
 
 impl Members {
-    /// Collect the particles whose material `uses`; false if there are none.
-    pub fn collect(&mut self, material: &[u16], uses: impl Fn(usize) -> bool) -> bool {
+    /// Collect the particles whose material uses the method of `table`; false if there are none.
+    pub fn collect<T: Copy>(&mut self, material: &[u16], table: &ByMaterial<T>) -> bool {
         self.members.clear();
         self.members
-            .extend((0..material.len() as u32).filter(|&i| uses(material[i as usize] as usize)));
+            .extend((0..material.len() as u32).filter(|&i| table.uses(material[i as usize])));
         self.local.clear();
         self.local.resize(material.len(), u32::MAX);
         for (l, &i) in self.members.iter().enumerate() {
@@ -86,19 +86,19 @@ pub(crate) struct MemberState {
 impl MemberState {
     /// After the particles were reordered by `perm` (`p` reordered): the values in the new
     /// member order, and `members` rebuilt for it.
-    pub fn permute(
+    pub fn permute<T: Copy>(
         &mut self,
         members: &mut Members,
         perm: &[u32],
         p: &Particles,
-        uses: impl Fn(usize) -> bool,
+        table: &ByMaterial<T>,
     ) {
         if self.values.is_empty() || members.local.len() != perm.len() {
             return;
         }
         let old_local = std::mem::take(&mut members.local);
         let old: Vec<Vec3> = std::mem::take(&mut self.values);
-        members.collect(&p.material, uses);
+        members.collect(&p.material, table);
         self.values = members
             .members
             .iter()
@@ -107,12 +107,12 @@ impl MemberState {
     }
 
     /// After the particles with `keep[i]` were kept: the values of the kept members.
-    pub fn retain(
+    pub fn retain<T: Copy>(
         &mut self,
         members: &mut Members,
         keep: &[bool],
         p: &Particles,
-        uses: impl Fn(usize) -> bool,
+        table: &ByMaterial<T>,
     ) {
         if self.values.is_empty() || members.local.len() != keep.len() {
             return;
@@ -122,7 +122,7 @@ impl MemberState {
             .filter(|&i| keep[i] && members.local[i] != u32::MAX)
             .map(|i| old[members.local[i] as usize])
             .collect();
-        members.collect(&p.material, uses);
+        members.collect(&p.material, table);
     }
 
     /// One value per member, zero for new ones.
@@ -183,12 +183,12 @@ pub(crate) fn same_material_pairs<T: Copy + Default + Send + Sync>(
 
 /// One CG stopping rule for the materials of a method: the tightest tolerance and the most
 /// iterations any of them asks for (`stop` gives a material's pair).
-pub(crate) fn cg_settings<T>(
-    by_material: &[Option<T>],
+pub(crate) fn cg_settings<T: Copy>(
+    by_material: &ByMaterial<T>,
     stop: impl Fn(&T) -> (Real, u32),
 ) -> CgSettings {
     let (mut tolerance, mut max_iterations) = (Real::INFINITY, 0);
-    for (t, m) in by_material.iter().flatten().map(stop) {
+    for (t, m) in by_material.iter().map(|(_, t)| stop(&t)) {
         tolerance = tolerance.min(t);
         max_iterations = max_iterations.max(m);
     }
@@ -198,10 +198,11 @@ pub(crate) fn cg_settings<T>(
     }
 }
 
-/// Material `index`'s parameters in a per-material table of `count` materials.
-pub(crate) fn set_material<T>(table: &mut Vec<Option<T>>, count: usize, index: u16, value: T) {
-    table.resize_with(count, || None);
-    table[index as usize] = Some(value);
+/// An implicit method's solve, timed, its report added to the step's.
+pub(crate) fn timed(run: &mut StageRun, solve: impl FnOnce() -> Option<SolveReport>) {
+    if let Some(r) = run.profile.time("viscosity (implicit)", solve) {
+        run.stats.add(&REPORT, r);
+    }
 }
 
 /// The constant C of the Morris-type Laplacian a_i = C ν Σ_j V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²)

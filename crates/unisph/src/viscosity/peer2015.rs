@@ -32,11 +32,11 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::report::{ReportSpec, SolveReport};
 use crate::stage::{
-    Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext, VelocitySolve,
+    ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext,
+    VelocitySolve,
 };
 use crate::viscosity::{
-    cg_settings, same_material_pairs, set_material, Members, MAX_ITERATIONS, REPORT, SLOT,
-    TOLERANCE,
+    cg_settings, same_material_pairs, timed, Members, MAX_ITERATIONS, REPORT, SLOT, TOLERANCE,
 };
 use crate::{Mat3, Real, Vec3};
 
@@ -90,7 +90,7 @@ impl MaterialMethod for Method {
         };
         Ok(Box::new(move |b, setup, index| {
             let stage = b.solve(Peer2015Viscosity::default);
-            set_material(&mut stage.by_material, setup.materials.len(), index, params);
+            stage.by_material.set(index, setup.materials.len(), params);
         }))
     }
 }
@@ -98,7 +98,7 @@ impl MaterialMethod for Method {
 /// The velocity filter of every Peer 2015 material.
 #[derive(Default, Clone, Debug)]
 pub struct Peer2015Viscosity {
-    by_material: Vec<Option<Peer2015>>,
+    by_material: ByMaterial<Peer2015>,
     members: Members,
     sys: PeerSystem,
 }
@@ -115,12 +115,7 @@ impl Stage for Peer2015Viscosity {
             std::mem::size_of::<Mat3>(),
             std::mem::size_of::<Real>(),
         );
-        let bm = &self.by_material;
-        let members = p
-            .material
-            .iter()
-            .filter(|&&m| bm.get(m as usize).is_some_and(Option::is_some))
-            .count();
+        let members = self.by_material.members(&p.material);
         members * (40 * (4 + r) + r + m + 3 * v + 8) + p.len() * 4
     }
 
@@ -131,12 +126,9 @@ impl Stage for Peer2015Viscosity {
 
 impl VelocitySolve for Peer2015Viscosity {
     fn solve(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun) {
-        let report = run.profile.time("viscosity (implicit)", || {
+        timed(run, || {
             crate::with_kernel!(ctx.kernel, ctx.support, |k| self.step(k, ctx, p))
         });
-        if let Some(r) = report {
-            run.stats.add(&REPORT, r);
-        }
     }
 }
 
@@ -172,16 +164,15 @@ impl Peer2015Viscosity {
             ctx.dt,
         );
         let by_material = &self.by_material;
-        if by_material.iter().all(Option::is_none) || dt <= 0.0 {
+        if by_material.is_empty() || dt <= 0.0 {
             return None;
         }
         let mat = &p.material;
-        let uses = |m: usize| by_material.get(m).is_some_and(Option::is_some);
-        if !self.members.collect(mat, uses) {
+        if !self.members.collect(mat, by_material) {
             return None;
         }
         let sys = &mut self.sys;
-        let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
+        let params = |i: usize| by_material.get(mat[i]).expect("a member's material");
         let cg = cg_settings(by_material, |t| (t.tolerance, t.max_iterations));
         let (x, v, m, rho, rho0) = (&p.x, &p.v, &p.mass, &p.density, &p.rest_density);
         let (members, local) = (&self.members.members, &self.members.local);

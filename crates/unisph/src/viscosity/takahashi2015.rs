@@ -41,11 +41,12 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::report::{ReportSpec, SolveReport};
 use crate::stage::{
-    Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext, VelocitySolve,
+    ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext,
+    VelocitySolve,
 };
 use crate::viscosity::weiler2018::{Laplacian, Weights};
 use crate::viscosity::{
-    cg_settings, laplacian_coefficient, same_material_pairs, set_material, MemberState, Members,
+    cg_settings, laplacian_coefficient, same_material_pairs, timed, MemberState, Members,
     MAX_ITERATIONS, REPORT, SLOT, TOLERANCE,
 };
 use crate::{Mat3, Real, Vec3};
@@ -110,7 +111,7 @@ impl MaterialMethod for Method {
                 }),
                 ..Takahashi2015Viscosity::default()
             });
-            set_material(&mut stage.by_material, setup.materials.len(), index, params);
+            stage.by_material.set(index, setup.materials.len(), params);
         }))
     }
 }
@@ -118,7 +119,7 @@ impl MaterialMethod for Method {
 /// The implicit viscosity of every Takahashi 2015 material.
 #[derive(Default, Clone, Debug)]
 pub struct Takahashi2015Viscosity {
-    by_material: Vec<Option<Takahashi2015>>,
+    by_material: ByMaterial<Takahashi2015>,
     /// The Morris Laplacian's lattice coefficient C (for the stabilisation).
     laplacian_coefficient: Real,
     members: Members,
@@ -133,27 +134,20 @@ impl Stage for Takahashi2015Viscosity {
     }
 
     fn permute(&mut self, perm: &[u32], p: &Particles) {
-        let bm = &self.by_material;
-        let uses = |m: usize| bm.get(m).is_some_and(Option::is_some);
-        self.warm_start.permute(&mut self.members, perm, p, uses);
+        self.warm_start
+            .permute(&mut self.members, perm, p, &self.by_material);
     }
 
     fn retain(&mut self, keep: &[bool], p: &Particles) {
-        let bm = &self.by_material;
-        let uses = |m: usize| bm.get(m).is_some_and(Option::is_some);
-        self.warm_start.retain(&mut self.members, keep, p, uses);
+        self.warm_start
+            .retain(&mut self.members, keep, p, &self.by_material);
     }
 
     fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
         // The Morris part as Weiler 2018's, and its own pairs (index, m_j ∇W_ij), stresses and
         // two vectors per member.
         let (v, m) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Mat3>());
-        let bm = &self.by_material;
-        let members = p
-            .material
-            .iter()
-            .filter(|&&m| bm.get(m as usize).is_some_and(Option::is_some))
-            .count();
+        let members = self.by_material.members(&p.material);
         members * (40 * (4 + v) + 2 * m + 6 * v + 12 + 40 * (4 + v) + 3 * m + 2 * v) + p.len() * 4
     }
 
@@ -164,12 +158,9 @@ impl Stage for Takahashi2015Viscosity {
 
 impl VelocitySolve for Takahashi2015Viscosity {
     fn solve(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun) {
-        let report = run.profile.time("viscosity (implicit)", || {
+        timed(run, || {
             crate::with_kernel!(ctx.kernel, ctx.support, |k| self.step(k, ctx, p))
         });
-        if let Some(r) = report {
-            run.stats.add(&REPORT, r);
-        }
     }
 }
 
@@ -249,17 +240,16 @@ impl Takahashi2015Viscosity {
     ) -> Option<SolveReport> {
         let (fb, b, per, dt) = (ctx.boundary_neighbors, ctx.boundary, ctx.periodic, ctx.dt);
         let by_material = &self.by_material;
-        if by_material.iter().all(Option::is_none) || dt <= 0.0 {
+        if by_material.is_empty() || dt <= 0.0 {
             return None;
         }
         let mat = &p.material;
-        let uses = |m: usize| by_material.get(m).is_some_and(Option::is_some);
-        if !self.members.collect(mat, uses) {
+        if !self.members.collect(mat, by_material) {
             return None;
         }
         self.warm_start.fit(self.members.len());
         let sys = &mut self.sys;
-        let params = |i: usize| by_material[mat[i] as usize].expect("a member's material");
+        let params = |i: usize| by_material.get(mat[i]).expect("a member's material");
         let cg_stop = cg_settings(by_material, |t| (t.tolerance, t.max_iterations));
         let (x, v, a, m, rho, rho0) = (&p.x, &p.v, &p.a, &p.mass, &p.density, &p.rest_density);
         let (members, local) = (&self.members.members, &self.members.local);

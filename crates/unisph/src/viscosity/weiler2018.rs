@@ -30,10 +30,11 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::report::ReportSpec;
 use crate::stage::{
-    Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext, VelocitySolve,
+    ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext,
+    VelocitySolve,
 };
 use crate::viscosity::{
-    cg_settings, laplacian_coefficient, same_material_pairs, set_material, MemberState, Members,
+    cg_settings, laplacian_coefficient, same_material_pairs, timed, MemberState, Members,
     MAX_ITERATIONS, REPORT, SLOT, TOLERANCE,
 };
 use crate::{Mat3, Real, Vec3};
@@ -102,7 +103,7 @@ impl MaterialMethod for Method {
                 }),
                 ..Weiler2018Viscosity::default()
             });
-            set_material(&mut stage.by_material, setup.materials.len(), index, params);
+            stage.by_material.set(index, setup.materials.len(), params);
         }))
     }
 }
@@ -110,7 +111,7 @@ impl MaterialMethod for Method {
 /// The implicit viscosity of every Weiler 2018 material.
 #[derive(Default, Clone, Debug)]
 pub struct Weiler2018Viscosity {
-    by_material: Vec<Option<Weiler2018>>,
+    by_material: ByMaterial<Weiler2018>,
     /// The Morris Laplacian's lattice coefficient C.
     laplacian_coefficient: Real,
     /// Particles of its materials, in particle order.
@@ -127,32 +128,25 @@ pub struct Weiler2018Viscosity {
     cg: CgWorkspace,
 }
 
-impl Weiler2018Viscosity {
-    fn uses(&self) -> impl Fn(usize) -> bool + '_ {
-        |m| self.by_material.get(m).is_some_and(Option::is_some)
-    }
-}
-
 impl Stage for Weiler2018Viscosity {
     fn name(&self) -> &'static str {
         "weiler2018"
     }
 
     fn permute(&mut self, perm: &[u32], p: &Particles) {
-        let uses = |m: usize| self.by_material.get(m).is_some_and(Option::is_some);
-        self.warm_start.permute(&mut self.members, perm, p, uses);
+        self.warm_start
+            .permute(&mut self.members, perm, p, &self.by_material);
     }
 
     fn retain(&mut self, keep: &[bool], p: &Particles) {
-        let uses = |m: usize| self.by_material.get(m).is_some_and(Option::is_some);
-        self.warm_start.retain(&mut self.members, keep, p, uses);
+        self.warm_start
+            .retain(&mut self.members, keep, p, &self.by_material);
     }
 
     fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
         // ≈ 40 pairs of (index, u_ij), two blocks and six vectors per member, and its index.
         let (v, m) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Mat3>());
-        let uses = self.uses();
-        let members = p.material.iter().filter(|&&m| uses(m as usize)).count();
+        let members = self.by_material.members(&p.material);
         members * (40 * (4 + v) + 2 * m + 6 * v + 12) + p.len() * 4
     }
 
@@ -163,12 +157,9 @@ impl Stage for Weiler2018Viscosity {
 
 impl VelocitySolve for Weiler2018Viscosity {
     fn solve(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun) {
-        let report = run.profile.time("viscosity (implicit)", || {
+        timed(run, || {
             crate::with_kernel!(ctx.kernel, ctx.support, |k| self.step(k, ctx, p))
         });
-        if let Some(r) = report {
-            run.stats.add(&REPORT, r);
-        }
     }
 }
 
@@ -307,19 +298,18 @@ impl Weiler2018Viscosity {
     ) -> Option<crate::report::SolveReport> {
         let dt = ctx.dt;
         let by_material = &self.by_material;
-        if by_material.iter().all(Option::is_none) || dt <= 0.0 {
+        if by_material.is_empty() || dt <= 0.0 {
             return None;
         }
         let mat = &p.material;
-        let uses = |m: usize| by_material.get(m).is_some_and(Option::is_some);
-        if !self.members.collect(mat, uses) {
+        if !self.members.collect(mat, by_material) {
             return None;
         }
         self.warm_start.fit(self.members.len());
         let cg = cg_settings(by_material, |w| (w.tolerance, w.max_iterations));
         let (v, a, m) = (&p.v, &p.a, &p.mass);
-        let mu = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.mu);
-        let mu_b = |i: usize| by_material[mat[i] as usize].map_or(0.0, |w| w.boundary_mu);
+        let mu = |i: usize| by_material.get(mat[i]).map_or(0.0, |w| w.mu);
+        let mu_b = |i: usize| by_material.get(mat[i]).map_or(0.0, |w| w.boundary_mu);
         let c = self.laplacian_coefficient;
         self.laplacian
             .build(k, ctx, &self.members, p, Weights { c, mu, mu_b });
