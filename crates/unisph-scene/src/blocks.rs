@@ -83,11 +83,11 @@ pub(crate) fn at(path: &str, e: ParamError) -> SceneError {
 pub(crate) fn pressure(
     v: &Value,
     path: &str,
-) -> Result<(&'static dyn PressureMethod, Args), SceneError> {
-    let names: Vec<&str> = methods::PRESSURE.iter().map(|m| m.spec().name).collect();
+) -> Result<(&'static PressureMethod, Args), SceneError> {
+    let names: Vec<&str> = methods::PRESSURE.iter().map(|m| m.spec.name).collect();
     let (obj, name) = tagged(v, path, &names)?;
     let method = methods::pressure(name).ok_or_else(|| unknown(path, name, &names))?;
-    Ok((method, args(obj, method.spec(), path)?))
+    Ok((method, args(obj, method.spec, path)?))
 }
 
 /// A material's slot block at `path`: its method and checked parameters.
@@ -95,15 +95,15 @@ pub(crate) fn slot(
     v: &Value,
     slot: &SlotSpec,
     path: &str,
-) -> Result<(&'static dyn MaterialMethod, Args), SceneError> {
+) -> Result<(&'static MaterialMethod, Args), SceneError> {
     let names: Vec<&str> = methods::slot_methods(slot.key)
-        .map(|m| m.spec().name)
+        .map(|m| m.spec.name)
         .collect();
     let (obj, name) = tagged(v, path, &names)?;
     let method = methods::slot_methods(slot.key)
-        .find(|m| m.spec().name == name)
+        .find(|m| m.spec.name == name)
         .ok_or_else(|| unknown(path, name, &names))?;
-    Ok((method, args(obj, method.spec(), path)?))
+    Ok((method, args(obj, method.spec, path)?))
 }
 
 pub(crate) fn quoted(names: &[&str]) -> String {

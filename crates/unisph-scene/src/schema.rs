@@ -425,7 +425,7 @@ use crate::blocks::quoted;
 pub struct MaterialBlock {
     pub density: f64,
     pub xsph: f64,
-    pub methods: Vec<(&'static dyn MaterialMethod, Args)>,
+    pub methods: Vec<(&'static MaterialMethod, Args)>,
 }
 
 /// The keys of a material that are not slots.
@@ -478,7 +478,7 @@ pub fn material(v: &Value, path: &str) -> Result<MaterialBlock, SceneError> {
     // Slots in registration order, whatever the order of the keys.
     block
         .methods
-        .sort_by_key(|(m, _)| slots.iter().position(|s| s.key == m.slot().key));
+        .sort_by_key(|(m, _)| slots.iter().position(|s| s.key == m.slot.key));
     Ok(block)
 }
 
@@ -551,7 +551,7 @@ fn method_schema(spec: &MethodSpec) -> Value {
 /// The schema of a slot: one of its methods.
 fn slot_schema(slot: &SlotSpec) -> Value {
     let methods: Vec<Value> = methods::slot_methods(slot.key)
-        .map(|m| method_schema(m.spec()))
+        .map(|m| method_schema(m.spec))
         .collect();
     json!({ "description": slot.doc, "oneOf": methods })
 }
@@ -605,7 +605,7 @@ impl JsonSchema for PressureSchema {
     fn json_schema(_: &mut SchemaGenerator) -> Schema {
         let methods: Vec<Value> = methods::PRESSURE
             .iter()
-            .map(|m| method_schema(m.spec()))
+            .map(|m| method_schema(m.spec))
             .collect();
         schema(json!({ "description": "Pressure solver.", "oneOf": methods }))
     }

@@ -317,27 +317,18 @@ pub struct MaterialInfo<'a> {
 /// Puts a configured method in place for material `index` (`methods.rs` gives it its rank).
 pub type Install = Box<dyn FnOnce(&mut PipelineBuilder, &Setup, u16) + Send>;
 
-/// A method a material can use, as its registration (`methods.rs`) lists it.
-pub trait MaterialMethod: Sync {
-    fn slot(&self) -> &'static SlotSpec;
-    fn spec(&self) -> &'static crate::params::MethodSpec;
-
+/// A method a material can use, as its registration (`methods.rs`) lists it: its slot, its
+/// declaration, what its stage reports and shows, and how it is put in place.
+pub struct MaterialMethod {
+    pub slot: &'static SlotSpec,
+    pub spec: &'static crate::params::MethodSpec,
     /// The solves its stage reports.
-    fn reports(&self) -> &'static [ReportSpec] {
-        &[]
-    }
-
+    pub reports: &'static [ReportSpec],
     /// The fields its stage can show.
-    fn fields(&self) -> &'static [FieldSpec] {
-        &[]
-    }
-
+    pub fields: &'static [FieldSpec],
     /// Check its parameters for a material; what puts it in place.
-    fn configure(
-        &self,
-        args: &crate::params::Args,
-        material: &MaterialInfo,
-    ) -> Result<Install, crate::params::ParamError>;
+    pub configure:
+        fn(&crate::params::Args, &MaterialInfo) -> Result<Install, crate::params::ParamError>,
 }
 
 /// A world's context without a world, for unit tests of single stages.

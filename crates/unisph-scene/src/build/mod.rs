@@ -190,12 +190,10 @@ fn materials(scene: &Scene) -> Result<(Vec<Material>, Installs), SceneError> {
         let info = MaterialInfo { name, density };
         let mut solid = false;
         for (method, args) in &block.methods {
-            let slot_path = join(&path, method.slot().key);
-            let install = method
-                .configure(args, &info)
-                .map_err(|e| blocks::at(&slot_path, e))?;
-            solid |= method.slot().solid;
-            installs.push((index as u16, methods::rank(*method), install));
+            let slot_path = join(&path, method.slot.key);
+            let install = (method.configure)(args, &info).map_err(|e| blocks::at(&slot_path, e))?;
+            solid |= method.slot.solid;
+            installs.push((index as u16, methods::rank(method), install));
         }
         materials.push(Material {
             name: name.clone(),
@@ -213,7 +211,7 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
     let (pressure, pressure_args) =
         blocks::pressure(&scene.simulation.pressure, "simulation.pressure")?;
     let (materials, installs) = materials(scene)?;
-    let implicit = pressure.kind() == PressureKind::Implicit;
+    let implicit = pressure.kind == PressureKind::Implicit;
     let up = up_axis(sim.gravity);
     let how = objects::Sampling {
         dir,
@@ -232,8 +230,7 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
     };
     // The pressure solver is built once the objects are known (its defaults may depend on them).
     let methods = Methods {
-        pressure: pressure
-            .build(&pressure_args, &info)
+        pressure: (pressure.build)(&pressure_args, &info)
             .map_err(|e| blocks::at("simulation.pressure", e))?,
         materials: installs,
     };

@@ -24,8 +24,8 @@ use crate::linsolve::{pcg, CgSettings, CgWorkspace};
 use crate::parallel::CHUNK;
 use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::profile::Profile;
-use crate::report::{ReportSpec, SolveReport};
-use crate::stage::{ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec};
+use crate::report::SolveReport;
+use crate::stage::{ByMaterial, Install, MaterialInfo, MaterialMethod};
 use crate::{Mat3, Mat3A, Quat, Real, Vec3, Vec3A};
 
 pub const SPEC: MethodSpec = MethodSpec {
@@ -87,35 +87,27 @@ impl Peer2018 {
 }
 
 /// The registration of Peer 2018.
-pub struct Method;
+pub const METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &SPEC,
+    reports: &[REPORT],
+    fields: &[],
+    configure,
+};
 
-impl MaterialMethod for Method {
-    fn slot(&self) -> &'static SlotSpec {
-        &SLOT
-    }
-
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn reports(&self) -> &'static [ReportSpec] {
-        &[REPORT]
-    }
-
-    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
-        let params = Peer2018 {
-            elastic: Elastic::from_args(a),
-            tolerance: a.real("tolerance") as Real,
-            max_iterations: a.count("max_iterations"),
-            preconditioner: a.flag("preconditioner"),
-            rotation_extraction: a.flag("rotation_extraction"),
-        };
-        Ok(Box::new(move |b, setup, index| {
-            b.solve(ElasticSolids::default)
-                .model::<Implicit>(index, setup.materials.len())
-                .set(index, setup.materials.len(), params);
-        }))
-    }
+fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+    let params = Peer2018 {
+        elastic: Elastic::from_args(a),
+        tolerance: a.real("tolerance") as Real,
+        max_iterations: a.count("max_iterations"),
+        preconditioner: a.flag("preconditioner"),
+        rotation_extraction: a.flag("rotation_extraction"),
+    };
+    Ok(Box::new(move |b, setup, index| {
+        b.solve(ElasticSolids::default)
+            .model::<Implicit>(index, setup.materials.len())
+            .set(index, setup.materials.len(), params);
+    }))
 }
 
 /// Corotated linear stress P = μ (G + Gᵀ) + λ tr(G) I of the displacement gradient G = F − I.

@@ -19,7 +19,7 @@ use crate::parallel::CHUNK;
 use crate::params::{Args, MethodSpec, ParamError};
 use crate::profile::Profile;
 use crate::report::SolveReport;
-use crate::stage::{ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec};
+use crate::stage::{ByMaterial, Install, MaterialInfo, MaterialMethod};
 use crate::{Mat3, Mat3A, Real, Vec3};
 
 pub const SPEC: MethodSpec = MethodSpec {
@@ -35,28 +35,24 @@ pub struct Solenthaler2007 {
 }
 
 /// The registration of Solenthaler 2007.
-pub struct Method;
+pub const METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &SPEC,
+    reports: &[],
+    fields: &[],
+    configure,
+};
 
-impl MaterialMethod for Method {
-    fn slot(&self) -> &'static SlotSpec {
-        &SLOT
-    }
-
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
-        let params = Solenthaler2007 {
-            elastic: Elastic::from_args(a),
-        };
-        Ok(Box::new(move |b, setup, index| {
-            let model = b
-                .solve(ElasticSolids::default)
-                .model::<Explicit>(index, setup.materials.len());
-            model.by_material.set(index, setup.materials.len(), params);
-        }))
-    }
+fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+    let params = Solenthaler2007 {
+        elastic: Elastic::from_args(a),
+    };
+    Ok(Box::new(move |b, setup, index| {
+        let model = b
+            .solve(ElasticSolids::default)
+            .model::<Explicit>(index, setup.materials.len());
+        model.by_material.set(index, setup.materials.len(), params);
+    }))
 }
 
 /// The explicit step of every Solenthaler 2007 material.

@@ -65,42 +65,29 @@ pub const DIVERGENCE_REPORT: ReportSpec = ReportSpec {
 const REPORTS: &[ReportSpec] = &[DENSITY_REPORT, DIVERGENCE_REPORT];
 
 /// The registration of DFSPH.
-pub struct Method;
+pub const METHOD: PressureMethod = PressureMethod {
+    spec: &SPEC,
+    kind: PressureKind::Implicit,
+    reports: REPORTS,
+    fields: &[DENSITY_PRESSURE],
+    build,
+};
 
-impl PressureMethod for Method {
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn kind(&self) -> PressureKind {
-        PressureKind::Implicit
-    }
-
-    fn reports(&self) -> &'static [ReportSpec] {
-        REPORTS
-    }
-
-    fn fields(&self) -> &'static [crate::field::FieldSpec] {
-        &[DENSITY_PRESSURE]
-    }
-
-    fn build(&self, a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
-        let (min, max) = a.iterations("min_iterations", "max_iterations")?;
-        let (dmin, dmax) =
-            a.iterations("divergence_min_iterations", "divergence_max_iterations")?;
-        Ok(Box::new(Dfsph {
-            max_density_error: (0.01 * a.real("max_density_error")) as Real,
-            max_divergence_error: 0.01 * a.real("max_divergence_error") as Real,
-            min_iterations: min,
-            max_iterations: max,
-            divergence_min_iterations: dmin,
-            divergence_max_iterations: dmax,
-            divergence_solve: a.flag("divergence_solve"),
-            warm_start: a.flag("warm_start"),
-            omega: a.real("omega") as Real,
-            ..Dfsph::default()
-        }))
-    }
+fn build(a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
+    let (min, max) = a.iterations("min_iterations", "max_iterations")?;
+    let (dmin, dmax) = a.iterations("divergence_min_iterations", "divergence_max_iterations")?;
+    Ok(Box::new(Dfsph {
+        max_density_error: (0.01 * a.real("max_density_error")) as Real,
+        max_divergence_error: 0.01 * a.real("max_divergence_error") as Real,
+        min_iterations: min,
+        max_iterations: max,
+        divergence_min_iterations: dmin,
+        divergence_max_iterations: dmax,
+        divergence_solve: a.flag("divergence_solve"),
+        warm_start: a.flag("warm_start"),
+        omega: a.real("omega") as Real,
+        ..Dfsph::default()
+    }))
 }
 
 #[derive(Clone)]

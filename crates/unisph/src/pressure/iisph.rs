@@ -50,36 +50,24 @@ pub const SPEC: MethodSpec = MethodSpec {
 const REPORTS: &[ReportSpec] = &[DENSITY_REPORT];
 
 /// The registration of IISPH.
-pub struct Method;
+pub const METHOD: PressureMethod = PressureMethod {
+    spec: &SPEC,
+    kind: PressureKind::Implicit,
+    reports: REPORTS,
+    fields: &[DENSITY_PRESSURE],
+    build,
+};
 
-impl PressureMethod for Method {
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn kind(&self) -> PressureKind {
-        PressureKind::Implicit
-    }
-
-    fn reports(&self) -> &'static [ReportSpec] {
-        REPORTS
-    }
-
-    fn fields(&self) -> &'static [crate::field::FieldSpec] {
-        &[DENSITY_PRESSURE]
-    }
-
-    fn build(&self, a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
-        let (min, max) = a.iterations("min_iterations", "max_iterations")?;
-        Ok(Box::new(Iisph {
-            max_density_error: (0.01 * a.real("max_density_error")) as Real,
-            min_iterations: min,
-            max_iterations: max,
-            omega: a.real("omega") as Real,
-            warm_start: a.flag("warm_start"),
-            ..Iisph::default()
-        }))
-    }
+fn build(a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
+    let (min, max) = a.iterations("min_iterations", "max_iterations")?;
+    Ok(Box::new(Iisph {
+        max_density_error: (0.01 * a.real("max_density_error")) as Real,
+        min_iterations: min,
+        max_iterations: max,
+        omega: a.real("omega") as Real,
+        warm_start: a.flag("warm_start"),
+        ..Iisph::default()
+    }))
 }
 
 #[derive(Clone)]

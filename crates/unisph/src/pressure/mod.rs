@@ -89,18 +89,20 @@ pub struct SceneInfo {
     pub max_initial_speed: f64,
 }
 
-/// A pressure solver as a scene picks it (`methods.rs` lists them).
-pub trait PressureMethod: Sync {
-    fn spec(&self) -> &'static MethodSpec;
-    fn kind(&self) -> PressureKind;
+/// A pressure solver as a scene picks it (`methods.rs` lists them): its declaration, its kind,
+/// what its stage reports and shows, and how it is built.
+pub struct PressureMethod {
+    pub spec: &'static MethodSpec,
+    pub kind: PressureKind,
     /// The solves it reports.
-    fn reports(&self) -> &'static [ReportSpec];
+    pub reports: &'static [ReportSpec],
     /// The fields its stage can show.
-    fn fields(&self) -> &'static [FieldSpec] {
-        &[]
-    }
-    fn build(&self, args: &Args, scene: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError>;
+    pub fields: &'static [FieldSpec],
+    pub build: Build,
 }
+
+/// Build a pressure solver from its checked parameters.
+pub type Build = fn(&Args, &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError>;
 
 /// v += Δt a: the velocity half of symplectic Euler.
 pub(crate) fn advance_velocity(p: &mut Particles, dt: Real) {

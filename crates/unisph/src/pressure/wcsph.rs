@@ -10,7 +10,6 @@ use crate::particles::Particles;
 use crate::pressure::{
     advance_velocity, Couplings, PressureKind, PressureMethod, PressureSolver, SceneInfo,
 };
-use crate::report::ReportSpec;
 use crate::stage::{LimitContext, Stage, StageRun, StepContext};
 use crate::timestep::Limit;
 use crate::Real;
@@ -33,33 +32,25 @@ pub const SPEC: MethodSpec = MethodSpec {
 };
 
 /// The registration of WCSPH.
-pub struct Method;
+pub const METHOD: PressureMethod = PressureMethod {
+    spec: &SPEC,
+    kind: PressureKind::Explicit,
+    reports: &[],
+    fields: &[],
+    build,
+};
 
-impl PressureMethod for Method {
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn kind(&self) -> PressureKind {
-        PressureKind::Explicit
-    }
-
-    fn reports(&self) -> &'static [ReportSpec] {
-        &[]
-    }
-
-    fn build(&self, a: &Args, scene: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
-        let c = match a.optional("speed_of_sound") {
-            Some(c) => c,
-            None => (10.0
-                * ((2.0 * scene.gravity * scene.fluid_height).sqrt() + scene.max_initial_speed))
-                .max(1.0),
-        };
-        Ok(Box::new(Wcsph {
-            speed_of_sound: c as Real,
-            exponent: a.real("exponent") as Real,
-        }))
-    }
+fn build(a: &Args, scene: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError> {
+    let c = match a.optional("speed_of_sound") {
+        Some(c) => c,
+        None => (10.0
+            * ((2.0 * scene.gravity * scene.fluid_height).sqrt() + scene.max_initial_speed))
+            .max(1.0),
+    };
+    Ok(Box::new(Wcsph {
+        speed_of_sound: c as Real,
+        exponent: a.real("exponent") as Real,
+    }))
 }
 
 #[derive(Clone, Debug)]

@@ -277,7 +277,7 @@ pub(crate) mod testing {
     /// field, no walls: one implicit step of `method` with `params` over `dt`. Returns the
     /// particles before, and after with v = v + Δt a.
     pub(crate) fn step(
-        method: &dyn MaterialMethod,
+        method: &MaterialMethod,
         params: &[(&str, f64)],
         dt: Real,
     ) -> (Particles, Particles) {
@@ -320,16 +320,12 @@ pub(crate) mod testing {
             .iter()
             .map(|(k, v)| (k.to_string(), RawValue::Number(*v)))
             .collect();
-        let args = Args::check(method.spec(), &raw).expect("valid parameters");
-        let install = method
-            .configure(
-                &args,
-                &MaterialInfo {
-                    name: "fluid",
-                    density: 1000.0,
-                },
-            )
-            .expect("valid parameters");
+        let args = Args::check(method.spec, &raw).expect("valid parameters");
+        let info = MaterialInfo {
+            name: "fluid",
+            density: 1000.0,
+        };
+        let install = (method.configure)(&args, &info).expect("valid parameters");
         let materials = [Material {
             name: "fluid".into(),
             density: 1000.0,

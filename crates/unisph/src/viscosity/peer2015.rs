@@ -32,8 +32,7 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::report::{ReportSpec, SolveReport};
 use crate::stage::{
-    ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext,
-    VelocitySolve,
+    ByMaterial, Install, MaterialInfo, MaterialMethod, Stage, StageRun, StepContext, VelocitySolve,
 };
 use crate::viscosity::{
     cg_settings, same_material_pairs, timed, Members, MAX_ITERATIONS, REPORT, SLOT, TOLERANCE,
@@ -67,32 +66,24 @@ pub struct Peer2015 {
 }
 
 /// The registration of Peer 2015.
-pub struct Method;
+pub const METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &SPEC,
+    reports: &[REPORT],
+    fields: &[],
+    configure,
+};
 
-impl MaterialMethod for Method {
-    fn slot(&self) -> &'static SlotSpec {
-        &SLOT
-    }
-
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn reports(&self) -> &'static [ReportSpec] {
-        &[REPORT]
-    }
-
-    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
-        let params = Peer2015 {
-            shear_reduction: a.real("shear_reduction") as Real,
-            tolerance: a.real("tolerance") as Real,
-            max_iterations: a.count("max_iterations"),
-        };
-        Ok(Box::new(move |b, setup, index| {
-            let stage = b.solve(Peer2015Viscosity::default);
-            stage.by_material.set(index, setup.materials.len(), params);
-        }))
-    }
+fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+    let params = Peer2015 {
+        shear_reduction: a.real("shear_reduction") as Real,
+        tolerance: a.real("tolerance") as Real,
+        max_iterations: a.count("max_iterations"),
+    };
+    Ok(Box::new(move |b, setup, index| {
+        let stage = b.solve(Peer2015Viscosity::default);
+        stage.by_material.set(index, setup.materials.len(), params);
+    }))
 }
 
 /// The velocity filter of every Peer 2015 material.
@@ -321,7 +312,7 @@ mod tests {
         // is singular (a uniform velocity is free), and Jacobi-preconditioned CG moves that
         // component a little: 0.18 % of m N · 1 m/s here, hence the 0.5 % bound. The non-rigid
         // part of the field drops.
-        let (before, after) = step(&Method, &peer(1.0), 0.01);
+        let (before, after) = step(&METHOD, &peer(1.0), 0.01);
         let (l0, _, k0) = momenta(&before);
         let (l1, _, k1) = momenta(&after);
         let scale_l = before.mass[0] * before.len() as Real;

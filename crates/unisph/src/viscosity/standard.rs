@@ -9,10 +9,10 @@ use rayon::prelude::*;
 
 use crate::kernel::{Kernel, ViscosityKernel};
 use crate::parallel::CHUNK;
-use crate::params::{Args, MethodSpec, Param, ParamError, Range};
+use crate::params::{Args, MethodSpec, Param, Range};
 use crate::particles::Particles;
 use crate::stage::{
-    Force, Install, LimitContext, MaterialInfo, MaterialMethod, SlotSpec, Stage, StepContext,
+    Force, Install, LimitContext, MaterialInfo, MaterialMethod, Stage, StepContext,
 };
 use crate::timestep::Limit;
 use crate::viscosity::{laplacian_coefficient, SLOT};
@@ -64,46 +64,62 @@ struct Coefficients {
     muller: bool,
 }
 
-/// The registration of the explicit viscosities (`standard`, `muller2003`) and of `none`.
-pub struct Method(pub &'static MethodSpec);
+/// The registrations of `none`, `standard` and `muller2003` (one force stage for the last two).
+pub const NONE_METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &NONE,
+    reports: &[],
+    fields: &[],
+    configure: |_, _| Ok(Box::new(|_, _, _| {})),
+};
 
-impl MaterialMethod for Method {
-    fn slot(&self) -> &'static SlotSpec {
-        &SLOT
-    }
-
-    fn spec(&self) -> &'static MethodSpec {
-        self.0
-    }
-
-    fn configure(&self, a: &Args, m: &MaterialInfo) -> Result<Install, ParamError> {
-        let kinematic = |key: &str| (a.real(key) / m.density) as Real;
-        let coef = match self.0.name {
-            "standard" => Coefficients {
-                nu: kinematic("dynamic_viscosity"),
-                boundary_nu: kinematic("boundary_viscosity"),
-                muller: false,
-            },
-            "muller2003" => Coefficients {
-                nu: kinematic("dynamic_viscosity"),
-                boundary_nu: 0.0,
-                muller: true,
-            },
-            _ => return Ok(Box::new(|_, _, _| {})),
-        };
-        Ok(Box::new(move |b, setup, index| {
-            let stage = b.force(|| ExplicitViscosity {
-                coefficients: Vec::new(),
-                laplacian: crate::with_kernel!(setup.kernel, setup.support, |k| {
-                    laplacian_coefficient(k, setup.spacing)
-                }),
-            });
-            stage
-                .coefficients
-                .resize(setup.materials.len(), Coefficients::default());
-            stage.coefficients[index as usize] = coef;
+pub const STANDARD_METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &STANDARD,
+    reports: &[],
+    fields: &[],
+    configure: |a, m| {
+        Ok(install(Coefficients {
+            nu: kinematic(a, m, "dynamic_viscosity"),
+            boundary_nu: kinematic(a, m, "boundary_viscosity"),
+            muller: false,
         }))
-    }
+    },
+};
+
+pub const MULLER2003_METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &MULLER2003,
+    reports: &[],
+    fields: &[],
+    configure: |a, m| {
+        Ok(install(Coefficients {
+            nu: kinematic(a, m, "dynamic_viscosity"),
+            boundary_nu: 0.0,
+            muller: true,
+        }))
+    },
+};
+
+/// ν = μ/ρ₀ (m²/s) of the material's dynamic viscosity `key`.
+fn kinematic(a: &Args, m: &MaterialInfo, key: &str) -> Real {
+    (a.real(key) / m.density) as Real
+}
+
+/// Add a material with `coef` to the explicit viscosity stage.
+fn install(coef: Coefficients) -> Install {
+    Box::new(move |b, setup, index| {
+        let stage = b.force(|| ExplicitViscosity {
+            coefficients: Vec::new(),
+            laplacian: crate::with_kernel!(setup.kernel, setup.support, |k| {
+                laplacian_coefficient(k, setup.spacing)
+            }),
+        });
+        stage
+            .coefficients
+            .resize(setup.materials.len(), Coefficients::default());
+        stage.coefficients[index as usize] = coef;
+    })
 }
 
 /// The explicit viscous force of every material that has one.

@@ -41,8 +41,7 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::report::{ReportSpec, SolveReport};
 use crate::stage::{
-    ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext,
-    VelocitySolve,
+    ByMaterial, Install, MaterialInfo, MaterialMethod, Stage, StageRun, StepContext, VelocitySolve,
 };
 use crate::viscosity::weiler2018::{Laplacian, Weights};
 use crate::viscosity::{
@@ -82,38 +81,30 @@ pub struct Takahashi2015 {
 }
 
 /// The registration of Takahashi 2015.
-pub struct Method;
+pub const METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &SPEC,
+    reports: &[REPORT],
+    fields: &[],
+    configure,
+};
 
-impl MaterialMethod for Method {
-    fn slot(&self) -> &'static SlotSpec {
-        &SLOT
-    }
-
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn reports(&self) -> &'static [ReportSpec] {
-        &[REPORT]
-    }
-
-    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
-        let params = Takahashi2015 {
-            mu: a.real("dynamic_viscosity") as Real,
-            no_slip: a.flag("no_slip"),
-            tolerance: a.real("tolerance") as Real,
-            max_iterations: a.count("max_iterations"),
-        };
-        Ok(Box::new(move |b, setup, index| {
-            let stage = b.solve(|| Takahashi2015Viscosity {
-                laplacian_coefficient: crate::with_kernel!(setup.kernel, setup.support, |k| {
-                    laplacian_coefficient(k, setup.spacing)
-                }),
-                ..Takahashi2015Viscosity::default()
-            });
-            stage.by_material.set(index, setup.materials.len(), params);
-        }))
-    }
+fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+    let params = Takahashi2015 {
+        mu: a.real("dynamic_viscosity") as Real,
+        no_slip: a.flag("no_slip"),
+        tolerance: a.real("tolerance") as Real,
+        max_iterations: a.count("max_iterations"),
+    };
+    Ok(Box::new(move |b, setup, index| {
+        let stage = b.solve(|| Takahashi2015Viscosity {
+            laplacian_coefficient: crate::with_kernel!(setup.kernel, setup.support, |k| {
+                laplacian_coefficient(k, setup.spacing)
+            }),
+            ..Takahashi2015Viscosity::default()
+        });
+        stage.by_material.set(index, setup.materials.len(), params);
+    }))
 }
 
 /// The implicit viscosity of every Takahashi 2015 material.
@@ -395,7 +386,7 @@ mod tests {
         // μ = 10⁵ Pa·s over 10 ms (ν Δt / d² = 1000): linear momentum is kept (pairwise forces),
         // kinetic energy drops, the non-rigid part of the field drops more than 10×. (The
         // stress divergence is not along x_ij, so angular momentum is not exactly kept.)
-        let (before, after) = step(&Method, &takahashi(1e5), 0.01);
+        let (before, after) = step(&METHOD, &takahashi(1e5), 0.01);
         let (l0, _, k0) = momenta(&before);
         let (l1, _, k1) = momenta(&after);
         let scale_l = before.mass[0] * before.len() as Real;
@@ -410,7 +401,7 @@ mod tests {
 
     #[test]
     fn zero_viscosity_leaves_the_velocities_alone() {
-        let (before, after) = step(&Method, &takahashi(0.0), 0.01);
+        let (before, after) = step(&METHOD, &takahashi(0.0), 0.01);
         for i in 0..before.len() {
             assert!((after.v[i] - before.v[i]).length() < 1e-5, "particle {i}");
         }

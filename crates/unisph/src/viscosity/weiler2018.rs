@@ -30,8 +30,7 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::report::ReportSpec;
 use crate::stage::{
-    ByMaterial, Install, MaterialInfo, MaterialMethod, SlotSpec, Stage, StageRun, StepContext,
-    VelocitySolve,
+    ByMaterial, Install, MaterialInfo, MaterialMethod, Stage, StageRun, StepContext, VelocitySolve,
 };
 use crate::viscosity::{
     cg_settings, laplacian_coefficient, same_material_pairs, timed, MemberState, Members,
@@ -74,38 +73,30 @@ pub struct Weiler2018 {
 }
 
 /// The registration of Weiler 2018.
-pub struct Method;
+pub const METHOD: MaterialMethod = MaterialMethod {
+    slot: &SLOT,
+    spec: &SPEC,
+    reports: &[REPORT],
+    fields: &[],
+    configure,
+};
 
-impl MaterialMethod for Method {
-    fn slot(&self) -> &'static SlotSpec {
-        &SLOT
-    }
-
-    fn spec(&self) -> &'static MethodSpec {
-        &SPEC
-    }
-
-    fn reports(&self) -> &'static [ReportSpec] {
-        &[REPORT]
-    }
-
-    fn configure(&self, a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
-        let params = Weiler2018 {
-            mu: a.real("dynamic_viscosity") as Real,
-            boundary_mu: a.real("boundary_viscosity") as Real,
-            tolerance: a.real("tolerance") as Real,
-            max_iterations: a.count("max_iterations"),
-        };
-        Ok(Box::new(move |b, setup, index| {
-            let stage = b.solve(|| Weiler2018Viscosity {
-                laplacian_coefficient: crate::with_kernel!(setup.kernel, setup.support, |k| {
-                    laplacian_coefficient(k, setup.spacing)
-                }),
-                ..Weiler2018Viscosity::default()
-            });
-            stage.by_material.set(index, setup.materials.len(), params);
-        }))
-    }
+fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
+    let params = Weiler2018 {
+        mu: a.real("dynamic_viscosity") as Real,
+        boundary_mu: a.real("boundary_viscosity") as Real,
+        tolerance: a.real("tolerance") as Real,
+        max_iterations: a.count("max_iterations"),
+    };
+    Ok(Box::new(move |b, setup, index| {
+        let stage = b.solve(|| Weiler2018Viscosity {
+            laplacian_coefficient: crate::with_kernel!(setup.kernel, setup.support, |k| {
+                laplacian_coefficient(k, setup.spacing)
+            }),
+            ..Weiler2018Viscosity::default()
+        });
+        stage.by_material.set(index, setup.materials.len(), params);
+    }))
 }
 
 /// The implicit viscosity of every Weiler 2018 material.
@@ -384,7 +375,7 @@ mod tests {
     fn an_implicit_step_conserves_momentum_and_angular_momentum_and_dissipates() {
         // μ = 10⁵ Pa·s over 10 ms: ν Δt / d² = 1000, far past the explicit limit of 0.125 (the
         // non-rigid part drops 19× at 10⁴ Pa·s, > 20× here).
-        let (before, after) = step(&super::Method, &weiler(1e5), 0.01);
+        let (before, after) = step(&super::METHOD, &weiler(1e5), 0.01);
         let (l0, a0, k0) = momenta(&before);
         let (l1, a1, k1) = momenta(&after);
         let scale_l = before.mass[0] * before.len() as Real;
@@ -405,7 +396,7 @@ mod tests {
 
     #[test]
     fn zero_viscosity_leaves_the_velocities_alone() {
-        let (before, after) = step(&super::Method, &weiler(0.0), 0.01);
+        let (before, after) = step(&super::METHOD, &weiler(0.0), 0.01);
         for i in 0..before.len() {
             assert!((after.v[i] - before.v[i]).length() < 1e-5, "particle {i}");
         }
