@@ -376,3 +376,24 @@ def test_implicit_viscosity_reports_its_solve_and_keeps_a_honey_block_bounded():
     assert v is not None and v["converged"] and v["iterations"] > 0, v
     assert v["error"] <= 1e-3
     assert np.abs(sim.velocity).max() < 0.1
+
+
+def test_a_method_field_reaches_numpy_and_frames(tmp_path):
+    # Akinci 2013's surface normals: about one at the surface of a free block, near zero inside.
+    scene = free_block()
+    scene["materials"]["water"]["surface_tension"] = {"method": "akinci2013", "surface_tension": 0.07}
+    sim = unisph.Simulation.from_dict(scene)
+    assert "surface_normal" in sim.fields
+    sim.step()
+    n = np.linalg.norm(sim.field("surface_normal"), axis=1)
+    assert n.shape == (sim.particle_count,)
+    x = sim.position
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    d = 2 * 0.01  # the block's spacing
+    inside = np.all((x > lo + 1.5 * d) & (x < hi - 1.5 * d), axis=1)
+    surface = np.any((x < lo + 0.5 * d) | (x > hi - 0.5 * d), axis=1)
+    assert inside.any() and surface.any()
+    assert n[inside].max() < 0.05 and n[surface].min() > 0.3, (n[inside].max(), n[surface].min())
+    sim.write_frame(tmp_path / "n.ply", attributes=["surface_normal"])
+    head = (tmp_path / "n.ply").read_bytes()[:400].decode("latin-1")
+    assert "property float nx" in head and "property float nz" in head

@@ -203,6 +203,28 @@ fn malformed_scenes_are_refused_with_their_path() {
             ],
         ),
         (
+            "surface_tension_negative",
+            variant(
+                r#""density": 1000 }"#,
+                r#""density": 1000, "surface_tension": { "method": "akinci2013", "surface_tension": -0.07 } }"#,
+            ),
+            vec![
+                "materials.water.surface_tension.surface_tension",
+                "expected a number ≥ 0 N/m, found -0.07",
+            ],
+        ),
+        (
+            "surface_tension_not_finite",
+            variant(
+                r#""density": 1000 }"#,
+                r#""density": 1000, "surface_tension": { "method": "akinci2013", "surface_tension": 1e999 } }"#,
+            ),
+            vec![
+                "materials.water.surface_tension.surface_tension",
+                "number out of range",
+            ],
+        ),
+        (
             "periodic_not_whole_spacings",
             variant(
                 r#""pressure": { "method": "wcsph" } }"#,

@@ -9,6 +9,9 @@ use crate::report::{CountSpec, ReportSpec};
 use crate::stage::{MaterialMethod, SlotSpec};
 use crate::viscosity::{peer2015, standard, takahashi2015, weiler2018};
 
+#[path = "surface_tension/akinci2013.rs"]
+pub mod akinci2013;
+
 /// The pressure solvers (`simulation.pressure.method`).
 pub static PRESSURE: &[&PressureMethod] = &[&wcsph::METHOD, &dfsph::METHOD, &iisph::METHOD];
 
@@ -22,6 +25,7 @@ pub static MATERIAL: &[&MaterialMethod] = &[
     &peer2015::METHOD,
     &peer2018::METHOD,
     &solenthaler2007::METHOD,
+    &akinci2013::METHOD,
 ];
 
 /// The counts the built-in stages report (the contact guard of solid scenes).
