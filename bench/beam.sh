@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Peer et al. 2018 elastic beam: SPlisHSPlasH (pysplishsplash, headless) against unisph.
 #
-#   bench/beam.sh [--end-time T] [--threads N] [--build] [--splash-only] [--unisph-only]
+#   bench/beam.sh [--end-time T] [--threads N] [--build] [--splash-only] [--unisph-only] [--bin PATH]
 #                 [--unisph-tolerance TOL] [--no-preconditioner] [--pressure dfsph|wcsph]
 #
 # SPlisHSPlasH: its own Beam.json switched to Peer 2018 (bench/splash_beam.py): 7822 particles of
@@ -14,6 +14,7 @@
 # speed of sound of 0.01 m/s, i.e. no pressure to speak of, for a like-for-like pipeline. --unisph-tolerance sets its CG tolerance (default 7e-5, which keeps its
 # realised |r|/|b| at or below SPlisHSPlasH's 1e-4; unisph stops on the sizes of b's two parts).
 #
+# --bin runs another unisph binary (a build of another commit, to compare two builds).
 # Prints both runs' ms per step, us per particle-step, CG iterations, elasticity stage time, the
 # end face's mean y-displacement at 0.2 s intervals for both, and the ratios. Logs in bench/out/.
 set -euo pipefail
@@ -25,11 +26,12 @@ threads=2
 build=0
 run_splash=1
 run_unisph=1
+bin=""
 tolerance=7e-5
 preconditioner=true
 pressure=dfsph
 
-usage() { sed -n '2,18p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,19p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
   case "$1" in
     --end-time) end_time=$2; shift 2 ;;
@@ -40,6 +42,7 @@ while [ $# -gt 0 ]; do
     --build) build=1; shift ;;
     --splash-only) run_unisph=0; shift ;;
     --unisph-only) run_splash=0; shift ;;
+    --bin) bin=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "unknown option: $1" >&2; usage >&2; exit 2 ;;
   esac
@@ -67,7 +70,9 @@ if [ "$run_splash" = 1 ]; then
 fi
 
 if [ "$run_unisph" = 1 ]; then
-  bin="$root/target/release/unisph"
+  if [ -z "$bin" ]; then
+    bin="$root/target/release/unisph"
+  fi
   if [ "$build" = 1 ] || [ ! -x "$bin" ]; then
     (cd "$root" && cargo build --release -p unisph-cli)
   fi

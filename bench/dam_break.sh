@@ -2,7 +2,7 @@
 # Dam break: SPlisHSPlasH's DFSPH (pysplishsplash, headless) against unisph's DFSPH.
 #
 #   bench/dam_break.sh [--radius R] [--end-time T] [--threads N] [--build]
-#                      [--splash-only] [--unisph-only] [--kernel cubic|precomputed]
+#                      [--splash-only] [--unisph-only] [--bin PATH] [--kernel cubic|precomputed]
 #                      [--unisph-tolerance PCT]
 #
 # Same geometry for both (scenes/dam_break.json: water block [0,0,0]-[0.5,1,0.48] in a closed
@@ -15,6 +15,7 @@
 # unisph realises a slightly larger mean compression than SPlisHSPlasH (its solve stops on the
 # linearised error; the realised one is measured after the nonlinear position update).
 #
+# --bin runs another unisph binary (a build of another commit, to compare two builds).
 # Makes bench/.venv with pysplishsplash on first use. Prints, for each code: particles, steps,
 # wall seconds, ms per step, µs per particle-step, seconds per simulated second; then the ratio
 # SPlisHSPlasH / unisph of wall time per simulated second. Logs go to bench/out/.
@@ -28,10 +29,11 @@ threads=2
 build=0
 run_splash=1
 run_unisph=1
+bin=""
 kernel=cubic
 unisph_tolerance=""
 
-usage() { sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
   case "$1" in
     --radius) radius=$2; shift 2 ;;
@@ -42,6 +44,7 @@ while [ $# -gt 0 ]; do
     --build) build=1; shift ;;
     --splash-only) run_unisph=0; shift ;;
     --unisph-only) run_splash=0; shift ;;
+    --bin) bin=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "unknown option: $1" >&2; usage >&2; exit 2 ;;
   esac
@@ -96,7 +99,9 @@ fi
 # --------------------------------------------------------------------------- unisph
 unisph_json=""
 if [ "$run_unisph" = 1 ]; then
-  bin="$root/target/release/unisph"
+  if [ -z "$bin" ]; then
+    bin="$root/target/release/unisph"
+  fi
   if [ "$build" = 1 ] || [ ! -x "$bin" ]; then
     (cd "$root" && cargo build --release -p unisph-cli)
   fi
