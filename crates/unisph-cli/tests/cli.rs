@@ -519,6 +519,13 @@ fn schema_lists_units_and_methods() {
         "weiler2018",
         "dynamic_viscosity",
         "Pa·s",
+        // Generated from the methods' own declarations: a method's name, its parameters with
+        // their units and ranges, and the fields it can show.
+        "akinci2013",
+        "surface_tension",
+        "N/m",
+        "exclusiveMaximum",
+        "surface_normal",
     ] {
         assert!(text.contains(needle), "schema lacks {needle}");
     }
