@@ -261,8 +261,61 @@ tagged!(
         /// An elastic body: the inside of a closed OBJ triangle mesh, on a cubic lattice of
         /// spacing d.
         "elastic_mesh" => ElasticMesh(ElasticMeshSpec),
+        /// A rigid box (Gissler et al. 2019): surface samples, mass and inertia from its volume.
+        "rigid_box" => RigidBox(RigidBoxSpec),
+        /// A rigid sphere.
+        "rigid_sphere" => RigidSphere(RigidSphereSpec),
     }
 );
+
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct RigidBoxSpec {
+    /// Lower corner (m).
+    pub min: [f64; 3],
+    /// Upper corner (m).
+    pub max: [f64; 3],
+    #[serde(flatten)]
+    pub body: RigidProps,
+}
+
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct RigidSphereSpec {
+    /// Centre (m).
+    pub center: [f64; 3],
+    /// Radius (m).
+    pub radius: f64,
+    #[serde(flatten)]
+    pub body: RigidProps,
+}
+
+/// What a rigid body is made of and how it starts.
+#[derive(Deserialize, JsonSchema, Debug, Clone, Default)]
+pub struct RigidProps {
+    /// Density of the solid (kg/m³); give this or `mass`.
+    #[serde(default)]
+    pub density: Option<f64>,
+    /// Mass of the body (kg); give this or `density`.
+    #[serde(default)]
+    pub mass: Option<f64>,
+    /// Initial velocity of the centre of mass (m/s).
+    #[serde(default)]
+    pub velocity: [f64; 3],
+    /// Initial angular velocity about the centre of mass (rad/s).
+    #[serde(default)]
+    pub angular_velocity: [f64; 3],
+    /// Coulomb friction coefficient against other bodies and walls (dimensionless, ≥ 0).
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+    /// Moved by its velocity alone: it pushes, nothing pushes it (a paddle, a lid).
+    #[serde(default)]
+    pub kinematic: bool,
+}
+
+fn default_friction() -> f64 {
+    0.2
+}
 
 #[derive(Deserialize, JsonSchema, Debug, Clone)]
 #[serde(deny_unknown_fields)]

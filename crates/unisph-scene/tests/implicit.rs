@@ -223,7 +223,7 @@ fn fills_a_mesh_box(method: &str) {
     assert_eq!(left + kept, 2250);
     assert!(left > 0, "{method}: nothing left out");
     // What is left starts within the 1 % (a second pass finds nothing to leave out).
-    let again = b.world.start_overlaps(unisph_scene::START_OVERLAP);
+    let again = b.world.start_overlaps(unisph_scene::START_OVERLAP, &[]);
     assert!(
         !again.iter().any(|&o| o),
         "{method}: a second pass still finds overlaps"
@@ -274,7 +274,7 @@ fn overlapping_blocks_keep_one_of_each_twin() {
     eprintln!("twins: {left} left out, {kept} kept");
     assert_eq!(left + kept, 2000);
     assert!((980..=1000).contains(&kept), "{kept} kept of 1000 sites");
-    let again = twins.world.start_overlaps(unisph_scene::START_OVERLAP);
+    let again = twins.world.start_overlaps(unisph_scene::START_OVERLAP, &[]);
     assert!(
         !again.iter().any(|&o| o),
         "a second pass still finds overlaps"

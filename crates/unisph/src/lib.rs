@@ -24,6 +24,7 @@ pub mod periodic;
 pub mod pressure;
 pub mod profile;
 pub mod report;
+pub mod rigid;
 pub mod stage;
 pub mod step;
 pub mod timestep;

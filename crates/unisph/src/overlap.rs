@@ -18,15 +18,21 @@ impl World {
     /// (1 under the cubic spline at h = 2d, 1.034 under Wendland C2). The most compressed
     /// particle is marked and its share taken off its neighbours' densities, and again, until none
     /// is above the limit. Sequential, ties broken by index, so the result does not depend on the
-    /// number of threads. `true` = leave out.
-    pub fn start_overlaps(&mut self, tolerance: Real) -> Vec<bool> {
+    /// number of threads. `true` = leave out. Particles already marked in `given` (fluid placed
+    /// inside a rigid body) are out from the start.
+    pub fn start_overlaps(&mut self, tolerance: Real, given: &[bool]) -> Vec<bool> {
         let h = self.settings.support_radius;
         crate::with_kernel!(self.settings.kernel, h, |k| {
-            self.start_overlaps_with(k, tolerance)
+            self.start_overlaps_with(k, tolerance, given)
         })
     }
 
-    fn start_overlaps_with<K: Kernel>(&mut self, k: &K, tolerance: Real) -> Vec<bool> {
+    fn start_overlaps_with<K: Kernel>(
+        &mut self,
+        k: &K,
+        tolerance: Real,
+        given: &[bool],
+    ) -> Vec<bool> {
         let n = self.particles.len();
         if n == 0 {
             return Vec::new();
@@ -37,17 +43,24 @@ impl World {
         let limit = d * d * d / lattice_volume(k, d) * (1.0 + tolerance);
         let (p, per) = (&self.particles, &self.settings.periodic);
         let mut rho: Vec<Real> = (0..n).map(|i| p.density[i] / p.rest_density[i]).collect();
+        let ff = &self.neighbors.fluid;
+        let mut out = vec![false; n];
+        for i in (0..n).filter(|&i| given.get(i).copied().unwrap_or(false)) {
+            out[i] = true;
+            for &j in ff.of(i) {
+                let j = j as usize;
+                rho[j] -= p.rest_volume[i] * k.value(per.delta(p.x[j], p.x[i]));
+            }
+        }
         // Always the most compressed next (a max-heap with lazy updates: an entry whose density
         // has changed since it was pushed is skipped). Taking them in their starting order instead
         // emptied holes: with two copies of a block, both twins of a pair could go, since a
         // particle read compressed from its doubled neighbours long after its twin had left.
         let key = |r: Real, i: usize| (r.to_bits(), std::cmp::Reverse(i));
         let mut heap: BinaryHeap<_> = (0..n)
-            .filter(|&i| rho[i] > limit)
+            .filter(|&i| !out[i] && rho[i] > limit)
             .map(|i| key(rho[i], i))
             .collect();
-        let mut out = vec![false; n];
-        let ff = &self.neighbors.fluid;
         while let Some((bits, std::cmp::Reverse(i))) = heap.pop() {
             if out[i] || bits != rho[i].to_bits() {
                 continue;

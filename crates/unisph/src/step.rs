@@ -10,7 +10,7 @@
 //!    correction.
 //! 7. The pressure solve over every phase: the step's velocities.
 //! 8. Filters: clamped solids, the contact guard, XSPH.
-//! 9. Positions; the blow-up check.
+//! 9. Positions, the coupled phases' (rigid bodies) included; the blow-up check.
 
 use rayon::prelude::*;
 
@@ -126,6 +126,18 @@ impl World {
                     .zip(p.v.par_iter())
                     .for_each(|(x, v)| *x = per.wrap(*x + *v * dt));
             });
+        }
+        // The coupled phases move what they own (rigid bodies and their samples).
+        {
+            let mut run = StageRun {
+                profile: prof,
+                stats: &mut stats,
+            };
+            let (boundary, gravity) = (&mut self.boundary, self.settings.gravity);
+            let couplings = &mut self.pipeline.couplings;
+            for c in couplings.iter_mut() {
+                c.advance(dt, gravity, boundary, &mut run);
+            }
         }
         self.stats = stats;
         Ok(dt)

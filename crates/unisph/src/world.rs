@@ -13,6 +13,7 @@ use crate::periodic::Periodic;
 use crate::pressure::{Couplings, PressureKind, PressureSolver};
 use crate::profile::Profile;
 use crate::report::{CountSpec, ReportSpec, RunStats, StepStats};
+use crate::rigid::{RigidBodies, RigidBody};
 use crate::stage::{Filter, Force, Install, PipelineBuilder, Setup, Stage, VelocitySolve};
 use crate::timestep::TimeStepSettings;
 use crate::viscosity::xsph::Xsph;
@@ -262,6 +263,42 @@ impl World {
             s.solids_ready(&self.solids);
         }
         Ok(())
+    }
+
+    /// Add rigid bodies (Gissler et al. 2019, `rigid`): their samples join the boundary as moving
+    /// samples, and the bodies take part in the pressure solve. Called once, before the first
+    /// step.
+    pub fn add_rigid_bodies(&mut self, bodies: Vec<RigidBody>) -> Result<(), SimError> {
+        if bodies.is_empty() {
+            return Ok(());
+        }
+        if self.settings.periodic.any() {
+            return Err(SimError::InvalidSetup(
+                "rigid bodies in a periodic domain are not supported yet".into(),
+            ));
+        }
+        if self.stage::<RigidBodies>().is_some() {
+            return Err(SimError::InvalidSetup(
+                "rigid bodies were already added".into(),
+            ));
+        }
+        let h = self.settings.support_radius;
+        let mut rigid =
+            crate::with_kernel!(self.settings.kernel, h, |k| RigidBodies::new(k, bodies));
+        let first = self
+            .boundary
+            .add_moving(&rigid.sample_positions(), rigid.sample_volumes());
+        rigid.set_first(first);
+        rigid.place_samples(&mut self.boundary);
+        self.pipeline.couplings.push(Box::new(rigid));
+        Ok(())
+    }
+
+    /// The stage of type `T`, mutable (a kinematic body's velocity, set from a script).
+    pub fn stage_mut<T: Stage>(&mut self) -> Option<&mut T> {
+        self.pipeline
+            .stages_mut()
+            .find_map(|s| (s as &mut dyn std::any::Any).downcast_mut::<T>())
     }
 
     /// Particle spacing d = 2r (m).

@@ -3,6 +3,7 @@
 
 mod checks;
 mod objects;
+mod rigid;
 
 use std::path::Path;
 
@@ -47,6 +48,9 @@ pub struct Summary {
     /// Elastic bodies, and how many of their particles are clamped.
     pub elastic_bodies: usize,
     pub fixed_particles: usize,
+    /// Rigid bodies and their surface samples.
+    pub rigid_bodies: usize,
+    pub rigid_samples: usize,
     /// Elastic particles whose kernel-gradient correction was regularised (flat or thin
     /// neighbourhoods, see `unisph::elasticity::CORRECTION_CONDITION`).
     pub regularised_corrections: usize,
@@ -259,8 +263,17 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         surface_of_lattice,
         mut bodies,
         mut counts,
+        rigid,
+        rigid_shapes,
         ..
     } = sampled;
+    let rigid_view = objects::Sampled {
+        rigid_shapes,
+        ..Default::default()
+    };
+    let inside = rigid::inside_bodies(&rigid_view, &particles.x, sim.d);
+    let rigid_count = rigid.len();
+    let rigid_samples: usize = rigid.iter().map(|b| b.samples.len()).sum();
     let boundary_particles = walls.surface.len() + walls.lattice.len();
     let mut world = World::new(settings, materials.clone(), particles, walls, methods)
         .map_err(|e| SceneError::at("", e.to_string()))?;
@@ -274,11 +287,23 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
             "elastic bodies cannot live in a periodic domain yet: remove the periodic axes or the elastic objects",
         ));
     }
-    let left_out = if implicit {
-        leave_out_overlaps(&mut world, &materials, &mut bodies, &mut counts)?
-    } else {
-        0
-    };
+    if sim.periodic.any() && rigid_count > 0 {
+        return Err(SceneError::at(
+            "simulation.periodic",
+            "rigid bodies cannot live in a periodic domain yet: remove the periodic axes or the rigid objects",
+        ));
+    }
+    world
+        .add_rigid_bodies(rigid)
+        .map_err(|e| SceneError::at("objects", e.to_string()))?;
+    let left_out = leave_out_overlaps(
+        &mut world,
+        &materials,
+        &mut bodies,
+        &mut counts,
+        implicit,
+        &inside,
+    )?;
     world
         .add_elastic_bodies(&bodies)
         .map_err(|e| SceneError::at("objects", e.to_string()))?;
@@ -296,6 +321,8 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         pressure: pressure_desc,
         left_out,
         elastic_bodies: bodies.len(),
+        rigid_bodies: rigid_count,
+        rigid_samples,
         fixed_particles: bodies
             .iter()
             .map(|b| b.fixed.iter().filter(|&&f| f).count())
@@ -330,8 +357,17 @@ fn leave_out_overlaps(
     materials: &[Material],
     bodies: &mut [unisph::elasticity::ElasticBody],
     counts: &mut [usize],
+    implicit: bool,
+    inside_rigid: &[bool],
 ) -> Result<usize, SceneError> {
-    let mut out = world.start_overlaps(START_OVERLAP);
+    let mut out = if implicit {
+        world.start_overlaps(START_OVERLAP, inside_rigid)
+    } else {
+        vec![false; world.particles.len()]
+    };
+    for (o, &r) in out.iter_mut().zip(inside_rigid) {
+        *o |= r;
+    }
     let solid: Vec<bool> = materials.iter().map(|m| m.solid).collect();
     for (o, &m) in out.iter_mut().zip(&world.particles.material) {
         *o &= !solid[m as usize];

@@ -27,6 +27,9 @@ pub(crate) struct Sampled {
     pub surface_of_surface: Vec<WallSurface>,
     pub surface_of_lattice: Vec<WallSurface>,
     pub bodies: Vec<ElasticBody>,
+    /// Rigid bodies and the solid each occupies (with its JSON path).
+    pub rigid: Vec<unisph::rigid::RigidBody>,
+    pub rigid_shapes: Vec<(super::rigid::Shape, String)>,
     /// Particles per material.
     pub counts: Vec<usize>,
     /// Lowest and highest fluid particle along `up`, and the fastest initial fluid speed.
@@ -71,12 +74,15 @@ pub(crate) fn sample_objects(
             Object::MeshWall(m) => mesh_wall(&m, &path, how, &mut out)?,
             Object::ElasticBlock(b) => elastic_block(&b, &path, how, &mut out)?,
             Object::ElasticMesh(m) => elastic_mesh(&m, &path, how, &mut out)?,
+            Object::RigidBox(b) => super::rigid::rigid_box(&b, &path, how, &mut out)?,
+            Object::RigidSphere(b) => super::rigid::rigid_sphere(&b, &path, how, &mut out)?,
         }
     }
-    if out.particles.is_empty() {
+    super::rigid::check_overlaps(&out, how.spacing)?;
+    if out.particles.is_empty() && out.rigid.is_empty() {
         return Err(SceneError::at(
             "objects",
-            "expected at least one fluid_block, elastic_block or elastic_mesh: the scene has no dynamic particles",
+            "expected at least one fluid_block, elastic_block, elastic_mesh or rigid body: the scene has nothing that moves",
         ));
     }
     Ok(out)

@@ -34,6 +34,14 @@ pub struct BoundarySet {
     /// Where each sample's wall surface is and how it moves (empty: samples on the surface, at
     /// rest). Read by the viscous wall terms only.
     surfaces: Vec<WallSurface>,
+    /// Samples from this index on belong to moving bodies (rigid bodies, `crate::rigid`): the
+    /// grid above holds only the samples before it, and the moving ones get a grid of their own
+    /// each step. Equal to `len()` when nothing moves.
+    moving_start: usize,
+    /// Velocity of each moving sample (m/s).
+    moving_velocity: Vec<Vec3>,
+    /// Grid over the moving samples, rebuilt every step.
+    pub(crate) moving_grid: CellGrid,
 }
 
 /// The wall surface a boundary sample stands for, for the no-slip condition of the viscous terms.
@@ -120,19 +128,59 @@ impl BoundarySet {
             })
             .collect();
         Self {
+            moving_start: x.len(),
             x,
             volume,
             grid,
             lattice: is_lattice,
             self_density,
             surfaces: Vec::new(),
+            moving_velocity: Vec::new(),
+            moving_grid: CellGrid::default(),
         }
+    }
+
+    /// Append the samples of moving bodies at `x`, of volumes `volume` (computed by their owner:
+    /// a rigid body's Akinci volumes count its own samples only, so they do not change as it
+    /// moves). Returns the index of the first. The static samples' volumes are not touched.
+    pub fn add_moving(&mut self, x: &[Vec3], volume: &[Real]) -> usize {
+        assert_eq!(x.len(), volume.len(), "one volume per moving sample");
+        let first = self.x.len();
+        self.x.extend_from_slice(x);
+        self.volume.extend_from_slice(volume);
+        self.lattice.resize(self.x.len(), false);
+        // A moving sample's ρ̃ from the boundary alone is not kept: only lattice rows read it.
+        self.self_density.resize(self.x.len(), 1.0);
+        self.moving_velocity
+            .resize(self.x.len() - self.moving_start, Vec3::ZERO);
+        first
+    }
+
+    /// Index of the first moving sample (`len()` when nothing moves).
+    pub fn moving_start(&self) -> usize {
+        self.moving_start
+    }
+
+    /// Whether any sample moves.
+    pub fn has_moving(&self) -> bool {
+        self.moving_start < self.x.len()
+    }
+
+    /// Place moving sample `b` (a global index) at `x` with velocity `v`.
+    #[inline]
+    pub fn set_moving(&mut self, b: usize, x: Vec3, v: Vec3) {
+        self.x[b] = x;
+        self.moving_velocity[b - self.moving_start] = v;
     }
 
     /// Set each sample's wall surface (one per sample, surface samples first). Walls whose samples
     /// all lie on their surface, at rest, keep the fast path.
     pub fn set_surfaces(&mut self, surfaces: Vec<WallSurface>) {
-        assert_eq!(surfaces.len(), self.len(), "one wall surface per sample");
+        assert_eq!(
+            surfaces.len(),
+            self.moving_start,
+            "one wall surface per static sample"
+        );
         self.surfaces = if surfaces.iter().all(|s| *s == WallSurface::default()) {
             Vec::new()
         } else {
@@ -143,6 +191,9 @@ impl BoundarySet {
     /// Surface velocity of sample `b` (m/s).
     #[inline(always)]
     pub fn velocity(&self, b: usize) -> Vec3 {
+        if b >= self.moving_start {
+            return self.moving_velocity[b - self.moving_start];
+        }
         self.surfaces.get(b).map_or(Vec3::ZERO, |s| s.velocity)
     }
 

@@ -19,6 +19,8 @@ use rayon::prelude::*;
 use crate::parallel::CHUNK;
 use crate::periodic::Periodic;
 use crate::pressure::coupling::{CouplingBuild, FluidView, PressureCoupling, Solve};
+use crate::pressure::jacobi::JacobiSettings;
+use crate::pressure::system::BoundaryPressure;
 use crate::stage::Stage;
 use crate::{Real, Vec3};
 
@@ -188,7 +190,7 @@ impl PressureCoupling for LatticeWalls {
         fluid: &FluidView,
         dt: Real,
         warm: Real,
-        sample_q: &mut [Real],
+        samples: &mut BoundaryPressure,
     ) -> bool {
         if solve != Solve::Density {
             return false;
@@ -214,14 +216,15 @@ impl PressureCoupling for LatticeWalls {
                 0.0
             };
         }
-        self.scatter(sample_q);
+        self.scatter(&mut samples.q);
         self.len() > 0
     }
 
     /// Rows left out of the solve (`inv_diag` 0: samples that the boundary alone compresses,
     /// where a mesh wall crosses the container) neither count nor move: no fluid motion can
     /// relieve them, and counting them kept every solve at its iteration limit.
-    fn update(&mut self, fluid: &FluidView, omega: Real) -> Real {
+    fn update(&mut self, fluid: &FluidView, js: &JacobiSettings) -> Real {
+        let omega = js.omega;
         let mut next = std::mem::take(&mut self.next);
         let this = &*self;
         let partial: Vec<(f64, usize)> = next
@@ -251,17 +254,17 @@ impl PressureCoupling for LatticeWalls {
         (e / rows.max(1) as f64) as Real
     }
 
-    fn accept(&mut self, sample_q: &mut [Real]) {
+    fn accept(&mut self, samples: &mut BoundaryPressure) {
         std::mem::swap(&mut self.q, &mut self.next);
-        self.scatter(sample_q);
+        self.scatter(&mut samples.q);
     }
 
     /// Keep the pressures (q/Δt²) for the next warm start.
-    fn end(&mut self, dt: Real, sample_q: &mut [Real]) {
+    fn end(&mut self, dt: Real, _: u32, samples: &mut BoundaryPressure) {
         self.pressure.iter_mut().for_each(|p| *p = 0.0);
         for (&b, &q) in self.sample.iter().zip(&self.q) {
             self.pressure[b as usize] = q / (dt * dt);
-            sample_q[b as usize] = 0.0;
+            samples.q[b as usize] = 0.0;
         }
     }
 }

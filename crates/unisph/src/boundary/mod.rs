@@ -32,12 +32,40 @@ pub trait BoundaryModel {
 }
 
 impl BoundaryModel for BoundarySet {
-    /// Akinci samples do not move: one search against their grid, built once.
+    /// Static samples: one search against their grid, built once. Moving samples (rigid bodies)
+    /// get a grid of their own, rebuilt here, and each particle's list is its static samples
+    /// followed by its moving ones.
     fn update(&mut self, x: &[Vec3], support: Real, _: &Periodic, neighbors: &mut NeighborList) {
         self.grid.neighbors_into(x, support, false, neighbors);
+        let start = self.moving_start();
+        if !self.has_moving() {
+            return;
+        }
+        self.moving_grid.rebuild(&self.x[start..], support);
+        let moving = self.moving_grid.neighbors(x, support, false);
+        merge_lists(neighbors, &moving, start as u32);
     }
 
     fn samples(&self) -> &BoundarySet {
         self
     }
+}
+
+/// Append to each row of `into` the row of `extra`, its indices shifted by `shift` (sequential:
+/// the order is fixed).
+pub(crate) fn merge_lists(into: &mut NeighborList, extra: &NeighborList, shift: u32) {
+    if extra.indices.is_empty() {
+        return;
+    }
+    let n = into.len();
+    let mut offsets = Vec::with_capacity(n + 1);
+    let mut indices = Vec::with_capacity(into.indices.len() + extra.indices.len());
+    offsets.push(0u32);
+    for i in 0..n {
+        indices.extend_from_slice(into.of(i));
+        indices.extend(extra.of(i).iter().map(|&j| j + shift));
+        offsets.push(indices.len() as u32);
+    }
+    into.offsets = offsets;
+    into.indices = indices;
 }

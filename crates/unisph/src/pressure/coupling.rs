@@ -9,11 +9,20 @@
 //! Jacobi sweep from the fluid's pressure accelerations and reports its own error, and may
 //! receive the forces the fluid exerts on its samples when the solve ends. The solve converges
 //! when the fluid and every coupled phase are within tolerance.
+//!
+//! A phase whose samples move (rigid bodies) also answers each iterate: after the fluid's G q
+//! and before its sweep, [`PressureCoupling::respond`] turns the fluid's unknowns into the motion
+//! of its samples (`BoundaryPressure::v`), which the fluid rows then see in their residual:
+//! the bodies' velocities are unknowns of the same iteration (Gissler et al. 2019). When the
+//! step's velocities are final, [`PressureCoupling::advance`] moves what the phase owns.
 
+use crate::boundary::BoundarySet;
 use crate::neighbors::NeighborList;
 use crate::particles::Particles;
 use crate::periodic::Periodic;
-use crate::stage::{Stage, StepContext};
+use crate::pressure::jacobi::JacobiSettings;
+use crate::pressure::system::BoundaryPressure;
+use crate::stage::{Stage, StageRun, StepContext};
 use crate::{Real, Vec3};
 
 /// The coupled phases of a world.
@@ -50,27 +59,36 @@ pub trait PressureCoupling: Stage {
     /// This step's rows, after the fluid rows are built.
     fn build(&mut self, b: &CouplingBuild);
 
-    /// Start solve `solve` of a step of `dt`: its rows' sources from `fluid.v`, their unknowns
-    /// from `warm` × the last solution (q = p Δt²), written into `sample_q` per boundary sample.
-    /// Whether it has rows in this solve.
+    /// Start solve `solve` of a step of `dt` (0 in the divergence solve, which runs before Δt is
+    /// chosen): its rows' sources from `fluid.v`, their unknowns from `warm` × the last solution
+    /// (q = p Δt²), written into `samples.q` per boundary sample. A phase whose samples move
+    /// writes their velocities into `samples.v` (m/s) and sets `samples.moving`: the fluid's
+    /// source sees them. Whether it has rows in this solve.
     fn begin(
         &mut self,
         solve: Solve,
         fluid: &FluidView,
         dt: Real,
         warm: Real,
-        sample_q: &mut [Real],
+        samples: &mut BoundaryPressure,
     ) -> bool;
 
+    /// After the fluid's G q of an iterate (in `fluid.v`), before the fluid sweep: a phase whose
+    /// samples move sets their displacement under this iterate (the fluid's unknowns `q` and its
+    /// own) into `samples.v`, in the units of G q.
+    fn respond(&mut self, _fluid: &FluidView, _q: &[Real], _samples: &mut BoundaryPressure) {}
+
     /// After a fluid sweep, with the fluid's G q in `fluid.v`: the residual and relaxed update of
-    /// its rows into their next unknowns; returns its error (mean compression of its rows).
-    fn update(&mut self, fluid: &FluidView, omega: Real) -> Real;
+    /// its rows into their next unknowns; returns its error in the units of `js.tolerance`
+    /// (the solve converges when every error is within it).
+    fn update(&mut self, fluid: &FluidView, js: &JacobiSettings) -> Real;
 
-    /// Take the updated unknowns for the next sweep (write them into `sample_q`).
-    fn accept(&mut self, sample_q: &mut [Real]);
+    /// Take the updated unknowns for the next sweep (write them into `samples.q`).
+    fn accept(&mut self, samples: &mut BoundaryPressure);
 
-    /// The solve ended: keep the solution for the next warm start and clear `sample_q`.
-    fn end(&mut self, dt: Real, sample_q: &mut [Real]);
+    /// The solve ended, after `iterations` sweeps: keep the solution for the next warm start and
+    /// clear what it wrote into `samples`.
+    fn end(&mut self, dt: Real, iterations: u32, samples: &mut BoundaryPressure);
 
     /// Whether it wants the forces the fluid exerts on the boundary samples (a moving body).
     fn takes_forces(&self) -> bool {
@@ -79,4 +97,15 @@ pub trait PressureCoupling: Stage {
 
     /// The force on each boundary sample from the fluid's pressure over the solve (N).
     fn receive(&mut self, _forces: &[Vec3], _boundary_neighbors: &NeighborList) {}
+
+    /// The step's velocities are final and the particles have moved by `dt`: move what the
+    /// phase owns, its boundary samples included, and report its part of the step.
+    fn advance(
+        &mut self,
+        _dt: Real,
+        _gravity: Vec3,
+        _boundary: &mut BoundarySet,
+        _run: &mut StageRun,
+    ) {
+    }
 }

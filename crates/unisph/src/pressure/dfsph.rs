@@ -8,6 +8,7 @@ use rayon::prelude::*;
 use crate::parallel::CHUNK;
 use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
+use crate::pressure::coupling::Solve;
 use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
 use crate::pressure::{
     advance_velocity, density_pressure_field, permute_state, retain_state, Couplings, PressureKind,
@@ -259,6 +260,13 @@ impl Dfsph {
         couplings: &mut Couplings,
     ) -> crate::report::SolveReport {
         let sys = &mut self.sys;
+        let warm = if self.warm_start {
+            WARM_DIVERGENCE
+        } else {
+            0.0
+        };
+        // Phases that take part (moving bodies) begin first: their velocities enter the source.
+        sys.begin_coupled(Solve::Divergence, &p.v, ctx.dt, warm, couplings);
         let count = std::mem::take(&mut sys.neighbor_count);
         sys.set_source(ctx.neighbors, &p.v, |i, d| {
             if count[i] < MIN_DIVERGENCE_NEIGHBORS {
@@ -268,11 +276,6 @@ impl Dfsph {
             }
         });
         sys.neighbor_count = count;
-        let warm = if self.warm_start {
-            WARM_DIVERGENCE
-        } else {
-            0.0
-        };
         // The buffers trade places: last step's solution is read, the new one written into the
         // system's spare vector, and the old one becomes the spare.
         let previous = std::mem::take(&mut self.divergence_warm_start);
@@ -286,6 +289,7 @@ impl Dfsph {
             one_sided: true,
         };
         let report = sys.solve(ctx, &p.material, &mut q, js, couplings);
+        sys.end_coupled(ctx, &p.mass, &q, 1.0, couplings);
         p.v.par_iter_mut()
             .with_min_len(CHUNK)
             .zip(sys.accel.par_iter())

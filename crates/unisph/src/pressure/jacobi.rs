@@ -73,6 +73,20 @@ impl PressureSystem {
         let mut iterations = 0;
         loop {
             self.gradient(ff, fb, q);
+            {
+                let fluid = FluidView {
+                    x: &self.x,
+                    v: &self.accel,
+                    periodic: &self.periodic,
+                };
+                for (c, _) in couplings
+                    .iter_mut()
+                    .zip(&self.coupled)
+                    .filter(|(_, &on)| on)
+                {
+                    c.respond(&fluid, q, &mut self.boundary);
+                }
+            }
             let mut error = self.sweep(ff, material, &counts, q, &mut next, js);
             let fluid = FluidView {
                 x: &self.x,
@@ -84,11 +98,12 @@ impl PressureSystem {
                 .zip(&self.coupled)
                 .filter(|(_, &on)| on)
             {
-                error = error.max(c.update(&fluid, js.omega));
+                error = error.max(c.update(&fluid, &js));
             }
             let converged = error <= js.tolerance;
             if (converged && iterations >= js.min_iterations) || iterations >= js.max_iterations {
                 self.next = next;
+                self.iterations = iterations;
                 return SolveReport {
                     iterations,
                     error,
@@ -101,7 +116,7 @@ impl PressureSystem {
                 .zip(&self.coupled)
                 .filter(|(_, &on)| on)
             {
-                c.accept(&mut self.boundary.q);
+                c.accept(&mut self.boundary);
             }
             iterations += 1;
         }
@@ -165,7 +180,7 @@ impl PressureSystem {
         self.coupled.clear();
         let mut any = false;
         for c in couplings.iter_mut() {
-            let on = c.begin(solve, &fluid, dt, warm, &mut self.boundary.q);
+            let on = c.begin(solve, &fluid, dt, warm, &mut self.boundary);
             self.coupled.push(on);
             any |= on;
         }
@@ -192,11 +207,12 @@ impl PressureSystem {
         }
         for (c, &on) in couplings.iter_mut().zip(&self.coupled) {
             if on {
-                c.end(ctx.dt, &mut self.boundary.q);
+                c.end(ctx.dt, self.iterations, &mut self.boundary);
             }
         }
         self.coupled.clear();
         self.boundary.active = false;
+        self.boundary.moving = false;
     }
 }
 
@@ -219,6 +235,8 @@ pub fn correct_density(
 ) -> SolveReport {
     let dt = ctx.dt;
     let (density, rest_density) = (&p.density, &p.rest_density);
+    // The coupled phases begin first: moving samples' velocities enter the fluid's source.
+    sys.begin_coupled(Solve::Density, &p.v, dt, how.warm, couplings);
     let counts = std::mem::take(&mut sys.neighbor_count);
     sys.set_source(ctx.neighbors, &p.v, |i, d| {
         let s = 1.0 - density[i] / rest_density[i] - dt * d;
@@ -234,7 +252,6 @@ pub fn correct_density(
         }
     });
     sys.neighbor_count = counts;
-    sys.begin_coupled(Solve::Density, &p.v, dt, how.warm, couplings);
     let mut q = std::mem::take(&mut sys.unknown);
     sys.warm_start(pressure, how.warm * dt * dt, &mut q);
     if how.warm_compressed_only {

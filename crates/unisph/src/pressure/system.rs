@@ -64,19 +64,30 @@ pub struct PressureSystem {
     pub(crate) boundary: BoundaryPressure,
     /// Which coupled phases have rows in the current solve.
     pub(crate) coupled: Vec<bool>,
+    /// Iterations of the last solve.
+    pub(crate) iterations: u32,
     /// Periodic axes of the positions in `x`.
     pub(crate) periodic: Periodic,
 }
 
-/// Pressure unknowns carried by boundary samples: what a coupled phase's rows exert on the fluid.
+/// Pressure unknowns carried by boundary samples: what a coupled phase's rows exert on the fluid,
+/// and the motion of samples that move with the solve (rigid bodies).
 #[derive(Default, Clone)]
 pub struct BoundaryPressure {
+    /// The fluid–boundary lists the pair terms follow (a copy of the step's, for D).
+    pub(crate) offsets: Vec<u32>,
+    pub(crate) indices: Vec<u32>,
+    /// Velocity (when a source is set) or displacement under the current iterate (in the units
+    /// of G q) of each boundary sample; read only while `moving`.
+    pub v: Vec<Vec3>,
+    /// Whether any sample moves in the current solve: D then counts −Σ_b v_b·V_b ∇W_ib.
+    pub moving: bool,
     /// V_b ∇W_ib per fluid–boundary pair (aligned with that list), when a phase is coupled.
     pub(crate) pair: Vec<Vec3>,
     /// w'(r)/r per fluid–boundary pair, for the coupled phases' own rows.
     pub(crate) pair_dw: Vec<Real>,
     /// q_b per boundary sample (zero where no row is), written by the coupled phases.
-    pub(crate) q: Vec<Real>,
+    pub q: Vec<Real>,
     /// Whether any coupled phase has rows in the current solve.
     pub(crate) active: bool,
 }
@@ -187,10 +198,15 @@ impl PressureSystem {
         bp.pair.clear();
         bp.q.clear();
         bp.q.resize(b.len(), 0.0);
+        bp.v.clear();
+        bp.v.resize(b.len(), Vec3::ZERO);
         bp.active = false;
+        bp.moving = false;
         if couplings.is_empty() {
             return;
         }
+        bp.offsets.clone_from(&fb.offsets);
+        bp.indices.clone_from(&fb.indices);
         let (x, h) = (&p.x, k.support());
         let grad_of = |i: usize, bj: usize| {
             let r = per.delta(x[i], b.x[bj]).length();
@@ -233,14 +249,32 @@ impl PressureSystem {
         }
     }
 
-    /// D_i(v) = v_i·g_i − Σ_j v_j·V_j ∇W_ij: the rate of change of ρ̃_i (1/s).
+    /// D_i(v) = v_i·g_i − Σ_j v_j·V_j ∇W_ij: the rate of change of ρ̃_i (1/s), less
+    /// Σ_b v_b·V_b ∇W_ib while boundary samples move.
     #[inline(always)]
     pub(crate) fn divergence_of(&self, ff: &NeighborList, v: &[Vec3], i: usize) -> Real {
-        if self.periodic.any() {
+        let d = if self.periodic.any() {
             self.divergence_with(&self.periodic, ff, v, i)
         } else {
             self.divergence_with(&Open, ff, v, i)
+        };
+        if self.boundary.moving {
+            d - self.boundary_motion(i)
+        } else {
+            d
         }
+    }
+
+    /// Σ_b v_b·V_b ∇W_ib over particle i's boundary samples, `v_b` from `boundary.v`.
+    #[inline]
+    fn boundary_motion(&self, i: usize) -> Real {
+        let bp = &self.boundary;
+        let (s, e) = (bp.offsets[i] as usize, bp.offsets[i + 1] as usize);
+        bp.pair[s..e]
+            .iter()
+            .zip(&bp.indices[s..e])
+            .map(|(gv, &b)| gv.dot(bp.v[b as usize]))
+            .sum()
     }
 
     #[inline(always)]
@@ -388,6 +422,8 @@ impl PressureSystem {
             + self.neighbor_count.capacity() * 4
             + self.boundary.pair.capacity() * v
             + (self.boundary.q.capacity() + self.boundary.pair_dw.capacity()) * r
+            + self.boundary.v.capacity() * v
+            + (self.boundary.offsets.capacity() + self.boundary.indices.capacity()) * 4
     }
 
     /// Bytes per particle the system holds at `pairs` dynamic neighbours per particle.

@@ -1,0 +1,564 @@
+//! Rigid bodies inside the pressure solve: Gissler et al. 2019, "Interlinked SPH pressure solvers
+//! for strong fluid-rigid coupling" (METHODS.md §11).
+//!
+//! A body is a mass, an inertia tensor about its centre of mass (both from its solid volume, not
+//! from its samples), a pose (centre and unit quaternion) and a velocity, and one layer of
+//! surface samples with Akinci volumes counted over its own samples (`boundary::akinci2012`). The
+//! samples are moving boundary samples of the world: the fluid sees them as walls that move.
+//!
+//! The bodies are the second phase coupled into the pressure iteration (`pressure::coupling`).
+//! Their velocities are unknowns of the same iteration as the fluid's pressures:
+//! - each iterate of the fluid's unknowns pushes every sample next to fluid (the transpose of the
+//!   fluid's pressure force on it); the impulses sum to a linear and an angular velocity change
+//!   of each body (Newton–Euler), and the fluid's next residual sees the samples moving with them;
+//! - bodies in contact with each other or with walls carry one more unknown per contact sample,
+//!   the pressure of Gissler's rigid–rigid density constraint ρ̃_r = 1 + Σ_k V_k W_rk ≤ 1 over the
+//!   samples k of other bodies and of the walls; its impulses are the transpose of the
+//!   constraint's gradient, so contact and fluid push conserve momentum and cannot pump energy.
+//!   Each contact row is relaxed by ω/n_c (n_c the body's contact samples: they all move the same
+//!   body) and clamped at zero;
+//! - both solves of DFSPH take part (the divergence solve on the current velocities, the density
+//!   solve on the velocities predicted with gravity), and IISPH's; the solve converges when the
+//!   fluid and the contacts are within tolerance (contacts: mean compression ≤ 0.1 %).
+//!
+//! After the density solve, Coulomb friction acts at each contact sample from its normal impulse,
+//! capped so that it cannot reverse the sliding in one step; then the bodies move (semi-implicit
+//! Euler, the orientation by the quaternion rate ½ ω q, normalised).
+//!
+//! Two defects of SPlisHSPlasH's PR #285 are avoided (METHODS.md §11): the friction cap's lever
+//! arm is x_r − c, not x_r; and the fluid's own pressure acceleration is not counted again in the
+//! boundary term of its source (the body's velocity is an unknown instead).
+//!
+//! What is left out: the viscous drag of the fluid on a body (the viscosity methods see the moving
+//! samples' velocities, as walls, but their reaction is not given to the body); under WCSPH the
+//! coupling is explicit (the bodies take the pressure force of the step, then their contacts are
+//! solved alone).
+
+mod contact;
+
+use rayon::prelude::*;
+
+use crate::boundary::BoundarySet;
+use crate::kernel::Kernel;
+use crate::pressure::coupling::{CouplingBuild, FluidView, PressureCoupling, Solve};
+use crate::pressure::jacobi::JacobiSettings;
+use crate::pressure::system::BoundaryPressure;
+use crate::report::{CountSpec, ErrorKind, ReportSpec, SolveReport};
+use crate::stage::{Stage, StageRun};
+use crate::timestep::Limit;
+use crate::{Mat3, Quat, Real, Vec3};
+
+pub use contact::Contacts;
+
+/// The contact solve's report: iterations (shared with the fluid's density solve), error.
+pub const RIGID_REPORT: ReportSpec = ReportSpec {
+    key: "rigid",
+    label: "rigid contact solve",
+    short: "rigid",
+    error: ErrorKind::Compression,
+};
+
+/// Samples of rigid bodies in contact with another body or a wall.
+pub const RIGID_CONTACTS: CountSpec = CountSpec {
+    key: "rigid_contacts",
+    label: "rigid contacts",
+    noun: "body samples touching another body or a wall",
+};
+
+/// Largest mean compression of the contact rows after the density solve (METHODS.md §11: η_R,
+/// SPlisHSPlasH PR #285's `maxDensityDeviation`).
+pub const CONTACT_TOLERANCE: Real = 1e-3;
+/// Relaxation of a contact row before the division by the body's contact samples.
+const CONTACT_OMEGA: Real = 0.5;
+
+/// A rigid body as a scene describes it, in world coordinates at the start.
+#[derive(Clone, Debug)]
+pub struct RigidBody {
+    /// A name for messages ("objects[3]").
+    pub name: String,
+    /// Surface samples (m), one layer at spacing ≈ d, and their outward unit normals.
+    pub samples: Vec<Vec3>,
+    pub normals: Vec<Vec3>,
+    /// Mass (kg), centre of mass (m) and inertia tensor about it (kg m²), from the solid volume.
+    pub mass: Real,
+    pub center: Vec3,
+    pub inertia: Mat3,
+    /// Initial velocity of the centre (m/s) and angular velocity (rad/s).
+    pub velocity: Vec3,
+    pub angular_velocity: Vec3,
+    /// Coulomb friction coefficient against other bodies and walls (dimensionless).
+    pub friction: Real,
+    /// Moved by its velocity only: pushes, is not pushed (a scripted paddle, a moving lid).
+    pub kinematic: bool,
+}
+
+/// The state of one body.
+#[derive(Clone, Debug)]
+pub struct Body {
+    pub name: String,
+    pub mass: Real,
+    /// Inertia about the centre of mass in the body frame (the world frame at the start).
+    pub inertia: Mat3,
+    inv_inertia: Mat3,
+    /// Centre of mass (m), orientation, velocity (m/s), angular velocity (rad/s, world frame).
+    pub position: Vec3,
+    pub orientation: Quat,
+    pub velocity: Vec3,
+    pub angular_velocity: Vec3,
+    pub friction: Real,
+    pub kinematic: bool,
+    /// Its samples, as a range of the bodies' sample arrays.
+    pub samples: std::ops::Range<usize>,
+}
+
+impl Body {
+    fn inv_mass(&self) -> Real {
+        if self.kinematic {
+            0.0
+        } else {
+            1.0 / self.mass
+        }
+    }
+
+    /// World inverse inertia R I⁻¹ Rᵀ (zero for a kinematic body).
+    fn inv_inertia_world(&self) -> Mat3 {
+        if self.kinematic {
+            return Mat3::ZERO;
+        }
+        let r = Mat3::from_quat(self.orientation);
+        r * self.inv_inertia * r.transpose()
+    }
+
+    /// World inertia R I Rᵀ.
+    pub fn inertia_world(&self) -> Mat3 {
+        let r = Mat3::from_quat(self.orientation);
+        r * self.inertia * r.transpose()
+    }
+
+    /// Kinetic energy ½ M v² + ½ ωᵀ I ω (J).
+    pub fn kinetic_energy(&self) -> Real {
+        0.5 * self.mass * self.velocity.length_squared()
+            + 0.5
+                * self
+                    .angular_velocity
+                    .dot(self.inertia_world() * self.angular_velocity)
+    }
+}
+
+/// Per-body quantities of a step.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Motion {
+    inv_mass: Real,
+    inv_inertia: Mat3,
+    /// Velocities the solve starts from (with gravity in the density solve).
+    v: Vec3,
+    w: Vec3,
+    /// Linear and angular displacement under the current iterate (units of the fluid's G q).
+    du: Vec3,
+    dw: Vec3,
+}
+
+/// Every rigid body of a world: the coupled phase.
+#[derive(Clone, Default)]
+pub struct RigidBodies {
+    pub bodies: Vec<Body>,
+    /// Per sample (all bodies, in body order): body, offset from the centre in the body frame,
+    /// outward normal in the body frame, Akinci volume.
+    body_of: Vec<u32>,
+    local: Vec<Vec3>,
+    local_normal: Vec<Vec3>,
+    volume: Vec<Real>,
+    /// Index of the first sample in the world's boundary set.
+    first: usize,
+    /// This step: lever arm x_r − c (world), sample position.
+    lever: Vec<Vec3>,
+    x: Vec<Vec3>,
+    /// Fluid neighbours of each sample (CSR) and V_f V_r w'(r)/r per entry.
+    fluid_offsets: Vec<u32>,
+    fluid: Vec<u32>,
+    fluid_grad: Vec<Real>,
+    motion: Vec<Motion>,
+    contacts: Contacts,
+    /// Which solve is running, and its Δt.
+    solve: Option<Solve>,
+    dt: Real,
+    /// Whether a solve moved the bodies this step (else `advance` integrates them alone).
+    solved: bool,
+    /// The density solve's report of this step.
+    report: Option<SolveReport>,
+    /// Gravity (m/s²), from the step.
+    gravity: Vec3,
+    /// The last density solve's Δt (s), for the divergence solve's tolerance.
+    last_dt: Real,
+}
+
+impl RigidBodies {
+    /// The bodies `bodies`, their samples' Akinci volumes from their own samples under `k`.
+    pub fn new<K: Kernel>(k: &K, bodies: Vec<RigidBody>) -> Self {
+        let mut out = Self::default();
+        for b in bodies {
+            let start = out.local.len();
+            let grid = crate::neighbors::CellGrid::build(&b.samples, k.support());
+            let nbrs = grid.neighbors(&b.samples, k.support(), true);
+            for (s, (&x, &n)) in b.samples.iter().zip(&b.normals).enumerate() {
+                let sum: Real = k.w_zero()
+                    + nbrs
+                        .of(s)
+                        .iter()
+                        .map(|&j| k.value(x - b.samples[j as usize]))
+                        .sum::<Real>();
+                out.volume.push(1.0 / sum);
+                out.local.push(x - b.center);
+                out.local_normal.push(n);
+                out.body_of.push(out.bodies.len() as u32);
+            }
+            let inv_inertia = if b.kinematic {
+                Mat3::ZERO
+            } else {
+                b.inertia.inverse()
+            };
+            out.bodies.push(Body {
+                name: b.name,
+                mass: b.mass,
+                inertia: b.inertia,
+                inv_inertia,
+                position: b.center,
+                orientation: Quat::IDENTITY,
+                velocity: b.velocity,
+                angular_velocity: b.angular_velocity,
+                friction: b.friction,
+                kinematic: b.kinematic,
+                samples: start..out.local.len(),
+            });
+        }
+        out
+    }
+
+    /// The samples' world positions and volumes, to append to the boundary set.
+    pub fn sample_positions(&self) -> Vec<Vec3> {
+        (0..self.local.len()).map(|s| self.position_of(s)).collect()
+    }
+
+    pub fn sample_volumes(&self) -> &[Real] {
+        &self.volume
+    }
+
+    /// Where the samples start in the boundary set.
+    pub fn set_first(&mut self, first: usize) {
+        self.first = first;
+    }
+
+    pub fn first_sample(&self) -> usize {
+        self.first
+    }
+
+    /// Body of each sample.
+    pub fn sample_bodies(&self) -> &[u32] {
+        &self.body_of
+    }
+
+    pub fn sample_count(&self) -> usize {
+        self.local.len()
+    }
+
+    fn position_of(&self, s: usize) -> Vec3 {
+        let b = &self.bodies[self.body_of[s] as usize];
+        b.position + b.orientation * self.local[s]
+    }
+
+    fn velocity_of(&self, s: usize) -> Vec3 {
+        let b = &self.bodies[self.body_of[s] as usize];
+        b.velocity + b.angular_velocity.cross(b.orientation * self.local[s])
+    }
+
+    /// Put every sample where its body is, with its velocity.
+    pub fn place_samples(&self, boundary: &mut BoundarySet) {
+        for s in 0..self.local.len() {
+            boundary.set_moving(self.first + s, self.position_of(s), self.velocity_of(s));
+        }
+    }
+
+    /// Total linear momentum Σ M v (kg m/s) of the dynamic bodies.
+    pub fn momentum(&self) -> Vec3 {
+        self.bodies
+            .iter()
+            .filter(|b| !b.kinematic)
+            .map(|b| b.velocity * b.mass)
+            .sum()
+    }
+
+    /// Transpose the fluid–boundary pairs of this step onto the bodies' samples (sequential:
+    /// deterministic), V_f V_r w'(r)/r per entry.
+    fn transpose_fluid(&mut self, b: &CouplingBuild) {
+        let (fb, p) = (b.ctx.boundary_neighbors, b.particles);
+        let n = self.local.len();
+        let (first, end) = (self.first as u32, (self.first + n) as u32);
+        let mut count = vec![0u32; n + 1];
+        for &bj in &fb.indices {
+            if bj >= first && bj < end {
+                count[(bj - first) as usize + 1] += 1;
+            }
+        }
+        for s in 0..n {
+            count[s + 1] += count[s];
+        }
+        self.fluid_offsets.clone_from(&count);
+        let total = count[n] as usize;
+        self.fluid.resize(total, 0);
+        self.fluid_grad.resize(total, 0.0);
+        let mut next = count;
+        for i in 0..p.len() {
+            let s0 = fb.offsets[i] as usize;
+            for (slot, &bj) in fb.of(i).iter().enumerate() {
+                if bj >= first && bj < end {
+                    let s = (bj - first) as usize;
+                    let e = next[s] as usize;
+                    next[s] += 1;
+                    self.fluid[e] = i as u32;
+                    self.fluid_grad[e] = p.rest_volume[i] * self.volume[s] * b.pair_dw[s0 + slot];
+                }
+            }
+        }
+    }
+
+    /// The impulse (kg m, in the units of the fluid's q) the fluid's unknowns `q` give each
+    /// sample: Σ_f q_f V_f V_r ∇W_fr, the reaction of the fluid's pressure force on it.
+    fn fluid_impulse(&self, fluid: &FluidView, q: &[Real], s: usize) -> Vec3 {
+        let (a, e) = (
+            self.fluid_offsets[s] as usize,
+            self.fluid_offsets[s + 1] as usize,
+        );
+        let xs = self.x[s];
+        let mut j = Vec3::ZERO;
+        for (&g, &f) in self.fluid_grad[a..e].iter().zip(&self.fluid[a..e]) {
+            let f = f as usize;
+            j += fluid.periodic.delta(fluid.x[f], xs) * (q[f] * g);
+        }
+        j
+    }
+
+    /// Each body's displacement under impulses `impulse` on its samples (in `motion`), and each
+    /// sample's into `out` (global boundary indices).
+    fn displace(&mut self, impulse: &[Vec3], out: &mut [Vec3]) {
+        let (lever, bodies) = (&self.lever, &self.bodies);
+        let moved: Vec<(Vec3, Vec3)> = bodies
+            .par_iter()
+            .zip(self.motion.par_iter())
+            .map(|(b, m)| {
+                let (mut j, mut t) = (Vec3::ZERO, Vec3::ZERO);
+                for s in b.samples.clone() {
+                    j += impulse[s];
+                    t += lever[s].cross(impulse[s]);
+                }
+                (j * m.inv_mass, m.inv_inertia * t)
+            })
+            .collect();
+        for (m, (du, dw)) in self.motion.iter_mut().zip(moved) {
+            m.du = du;
+            m.dw = dw;
+        }
+        let first = self.first;
+        let (motion, body_of) = (&self.motion, &self.body_of);
+        out[first..first + lever.len()]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(s, o)| {
+                let m = &motion[body_of[s] as usize];
+                *o = m.du + m.dw.cross(lever[s]);
+            });
+    }
+}
+
+impl Stage for RigidBodies {
+    fn name(&self) -> &'static str {
+        "rigid bodies"
+    }
+
+    fn estimated_bytes(&self, p: &crate::particles::Particles, _: &BoundarySet) -> usize {
+        let (v, r) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Real>());
+        // Per sample: local offset, normal, lever, position, volume, body, ≈ 30 contact entries
+        // and ≈ 15 fluid entries (index and scalar); the fluid side's copy of the pair lists.
+        self.local.len() * (4 * v + r + 4 + 45 * (4 + 2 * r) + 6 * r) + p.len() * 15 * 4
+    }
+
+    fn reports(&self) -> &'static [ReportSpec] {
+        &[RIGID_REPORT]
+    }
+
+    fn counts(&self) -> &'static [CountSpec] {
+        &[RIGID_CONTACTS]
+    }
+
+    /// No sample moves by more than the CFL fraction of a spacing per step (thin walls of one
+    /// sample layer let faster bodies tunnel).
+    fn time_step_limit(&self, ctx: &crate::stage::LimitContext) -> Option<Limit> {
+        let speed = (0..self.local.len())
+            .map(|s| self.velocity_of(s).length())
+            .fold(0.0, Real::max);
+        (speed > 0.0).then(|| Limit {
+            dt: ctx.cfl * ctx.spacing / speed,
+            reason: "rigid-body CFL",
+        })
+    }
+}
+
+impl PressureCoupling for RigidBodies {
+    fn build(&mut self, b: &CouplingBuild) {
+        let n = self.local.len();
+        self.gravity = b.ctx.gravity;
+        self.lever.clear();
+        self.x.clear();
+        for s in 0..n {
+            let body = &self.bodies[self.body_of[s] as usize];
+            self.lever.push(body.orientation * self.local[s]);
+            self.x.push(b.ctx.boundary.x[self.first + s]);
+        }
+        self.motion.clear();
+        self.motion.extend(self.bodies.iter().map(|body| Motion {
+            inv_mass: body.inv_mass(),
+            inv_inertia: body.inv_inertia_world(),
+            ..Motion::default()
+        }));
+        self.transpose_fluid(b);
+        let normals: Vec<Vec3> = (0..n)
+            .map(|s| self.bodies[self.body_of[s] as usize].orientation * self.local_normal[s])
+            .collect();
+        crate::with_kernel!(b.ctx.kernel, b.ctx.support, |k| {
+            self.contacts.build(
+                k,
+                b.ctx.boundary,
+                self.first,
+                &self.x,
+                &self.lever,
+                &normals,
+                &self.volume,
+                &self.body_of,
+                &self.bodies,
+                &self.motion,
+            )
+        });
+        self.solved = false;
+        self.report = None;
+    }
+
+    /// The bodies' velocities at the start of the solve (with gravity over Δt in the density
+    /// solve; gyroscopic ω × I ω too), the samples' velocities for the fluid's source, the
+    /// contact rows' sources and warm starts.
+    fn begin(
+        &mut self,
+        solve: Solve,
+        _fluid: &FluidView,
+        dt: Real,
+        warm: Real,
+        samples: &mut BoundaryPressure,
+    ) -> bool {
+        if self.bodies.is_empty() {
+            return false;
+        }
+        self.solve = Some(solve);
+        self.dt = dt;
+        for (b, m) in self.bodies.iter().zip(self.motion.iter_mut()) {
+            m.v = b.velocity;
+            m.w = b.angular_velocity;
+            if solve == Solve::Density && !b.kinematic {
+                m.v += self.gravity * dt;
+                let iw = b.inertia_world() * b.angular_velocity;
+                m.w -= m.inv_inertia * b.angular_velocity.cross(iw) * dt;
+            }
+            m.du = Vec3::ZERO;
+            m.dw = Vec3::ZERO;
+        }
+        let first = self.first;
+        for s in 0..self.local.len() {
+            let m = &self.motion[self.body_of[s] as usize];
+            samples.v[first + s] = m.v + m.w.cross(self.lever[s]);
+        }
+        samples.moving = true;
+        self.contacts.begin(solve, dt, warm, first, &samples.v);
+        true
+    }
+
+    fn respond(&mut self, fluid: &FluidView, q: &[Real], samples: &mut BoundaryPressure) {
+        let n = self.local.len();
+        let this = &*self;
+        let mut impulse: Vec<Vec3> = (0..n)
+            .into_par_iter()
+            .map(|s| this.fluid_impulse(fluid, q, s))
+            .collect();
+        self.contacts.add_impulses(&mut impulse);
+        self.displace(&impulse, &mut samples.v);
+        self.contacts.relax(&samples.v, self.first, &self.body_of);
+    }
+
+    fn update(&mut self, _fluid: &FluidView, js: &JacobiSettings) -> Real {
+        let e = self.contacts.error();
+        // Divergence solve: a compression rate, within the tolerance over the last step.
+        let tolerance = match self.solve {
+            Some(Solve::Density) => CONTACT_TOLERANCE,
+            _ => CONTACT_TOLERANCE / self.last_dt.max(1e-6),
+        };
+        e * js.tolerance / tolerance
+    }
+
+    fn accept(&mut self, _samples: &mut BoundaryPressure) {
+        self.contacts.accept();
+    }
+
+    /// The bodies take the velocities of the last iterate; after the density solve, friction.
+    fn end(&mut self, dt: Real, iterations: u32, _samples: &mut BoundaryPressure) {
+        let solve = self.solve.take();
+        // Displacements are Δt Δv in the density solve (q = p Δt²), Δv in the divergence solve.
+        let scale = if solve == Some(Solve::Density) {
+            1.0 / dt
+        } else {
+            1.0
+        };
+        for (b, m) in self.bodies.iter_mut().zip(&self.motion) {
+            if b.kinematic {
+                continue;
+            }
+            b.velocity = m.v + m.du * scale;
+            b.angular_velocity = m.w + m.dw * scale;
+        }
+        self.contacts.end(solve == Some(Solve::Density), dt);
+        if solve == Some(Solve::Density) {
+            self.contacts.friction(
+                dt,
+                self.first,
+                &self.lever,
+                &mut self.bodies,
+                &self.motion,
+                &self.body_of,
+            );
+            self.solved = true;
+            self.last_dt = dt;
+            let error = self.contacts.error();
+            self.report = Some(SolveReport {
+                iterations,
+                error,
+                converged: error <= CONTACT_TOLERANCE,
+            });
+        }
+    }
+
+    fn advance(&mut self, dt: Real, gravity: Vec3, boundary: &mut BoundarySet, run: &mut StageRun) {
+        if !self.solved {
+            // No implicit solve moved the bodies (an explicit pressure solver): they fall.
+            for b in self.bodies.iter_mut().filter(|b| !b.kinematic) {
+                b.velocity += gravity * dt;
+            }
+        }
+        for b in self.bodies.iter_mut() {
+            b.position += b.velocity * dt;
+            let w = b.angular_velocity * (0.5 * dt);
+            let dq = Quat::from_xyzw(w.x, w.y, w.z, 0.0) * b.orientation;
+            b.orientation = (b.orientation + dq).normalize();
+        }
+        self.place_samples(boundary);
+        if let Some(r) = self.report.take() {
+            run.stats.add(&RIGID_REPORT, r);
+        }
+        run.stats
+            .count(&RIGID_CONTACTS, self.contacts.rows() as u32);
+    }
+}
