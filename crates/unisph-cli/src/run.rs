@@ -40,7 +40,7 @@ pub fn check(scene: &Path) -> ExitCode {
     }
     if s.left_out > 0 {
         println!(
-            "    left out           {} (they would start compressed against a wall or other fluid)",
+            "    left out           {} (they would start compressed against a wall or other fluid, or inside a rigid body)",
             s.left_out
         );
     }
@@ -48,6 +48,12 @@ pub fn check(scene: &Path) -> ExitCode {
         println!(
             "  elastic bodies      {} ({} particles clamped; {} kernel-gradient corrections regularised)",
             s.elastic_bodies, s.fixed_particles, s.regularised_corrections
+        );
+    }
+    if s.rigid_bodies > 0 {
+        println!(
+            "  rigid bodies        {} ({} surface samples, in the pressure solve)",
+            s.rigid_bodies, s.rigid_samples
         );
     }
     println!("  boundary particles  {}", s.boundary_particles);

@@ -5,10 +5,9 @@
 //! pair impulses −V_r V_k (q_r + q_k) ∇W_rk are the transpose of the constraint gradients, so the
 //! contact forces are equal and opposite and the relaxed Jacobi on them is a projection.
 //!
-//! The contact range is the kernel's support: bodies rest with their sample layers a little less
-//! than h apart (about 1.5 d at h = 2d), where Σ_k V_k W_rk falls below the tolerance. With samples
-//! d/2 inside each body's surface (the scene's sampling) the surfaces rest about half a spacing
-//! apart.
+//! The constraint is ρ̃_r ≤ 1 + `TOUCHING`, the overlap of two bodies whose surfaces touch (their
+//! sample layers, each d/2 inside its surface, a spacing d apart), not the PR's ρ̃_r ≤ 1 (which
+//! holds only with no foreign sample within h, so that bodies rest almost h apart).
 
 use rayon::prelude::*;
 
@@ -29,11 +28,10 @@ pub struct Contacts {
     other: Vec<u32>,
     grad: Vec<Vec3>,
     weight: Vec<Real>,
-    /// Per row: ρ̃_r, 1/a_rr (0: out of the solve), normal, source, unknown and next iterate,
+    /// Per row: ρ̃_r, 1/a_rr (0: out of the solve), source, unknown and next iterate,
     /// impulse of the current iterate.
     density: Vec<Real>,
     inv_diag: Vec<Real>,
-    normal: Vec<Vec3>,
     source: Vec<Real>,
     q: Vec<Real>,
     next: Vec<Real>,
@@ -50,12 +48,22 @@ pub struct Contacts {
     first: usize,
 }
 
+/// ρ̃_r − 1 of bodies that touch: Σ_k V_k W_rk of a sample a spacing d from a lattice wall's
+/// first layer (0.15 under the cubic spline at h = 2d; 0.21 from a plane of Akinci samples). The
+/// PR's constraint is ρ̃_r ≤ 1, no foreign sample within h: bodies then rest with their sample
+/// layers ≈ 0.9 h apart, and a box placed on a floor (sample layers d apart, surfaces touching)
+/// was thrown 9 cm up at the start. With ρ̃_r ≤ 1 + 0.15 they rest touching.
+const TOUCHING: Real = 0.15;
+
 /// Fraction of a contact row's overlap (ρ̃_r − 1) the density solve removes per step. The PR
 /// removes all of it (α = 1): a heavy box (ρ_b/ρ_f = 10) landing on a lattice floor at 1.66 m/s
 /// came off it at +0.79 m/s, then +1.42 m/s, pushed out of the overlap it had made within the step
 /// it made it. With α = 0.2 the overlap goes over a few steps and the landing stays inelastic; a
 /// resting body still settles to within the tolerance.
 const POSITION_CORRECTION: Real = 0.2;
+
+/// Friction passes per step (see `Contacts::friction`).
+const FRICTION_PASSES: usize = 8;
 
 /// Smallest |g_r| h of a contact row in the solve (g_r = Σ_k V_k ∇W_rk).
 const EDGE_ROW: Real = 0.02;
@@ -85,7 +93,6 @@ impl Contacts {
         first: usize,
         x: &[Vec3],
         lever: &[Vec3],
-        normals: &[Vec3],
         volume: &[Real],
         body_of: &[u32],
         bodies: &[Body],
@@ -192,9 +199,6 @@ impl Contacts {
                 self.per_body[body_of[s as usize] as usize] += 1;
             }
         }
-        self.normal.clear();
-        self.normal
-            .extend(self.sample.iter().map(|&s| normals[s as usize]));
         self.volume.clear();
         self.volume
             .extend(self.sample.iter().map(|&s| volume[s as usize]));
@@ -224,15 +228,27 @@ impl Contacts {
     }
 
     /// Sources from the samples' velocities `v` at the start of the solve, and warm starts.
-    pub(crate) fn begin(&mut self, solve: Solve, dt: Real, warm: Real, first: usize, v: &[Vec3]) {
+    /// `last_dt` is the last density solve's Δt: in the divergence solve a row short of
+    /// touching may still approach by what it lacks over one such step.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn begin(
+        &mut self,
+        solve: Solve,
+        dt: Real,
+        last_dt: Real,
+        warm: Real,
+        first: usize,
+        v: &[Vec3],
+    ) {
         let this = &*self;
         let source: Vec<Real> = (0..self.rows())
             .into_par_iter()
             .map(|r| {
                 let rate = this.rate(r, first, v);
+                let room = 1.0 + TOUCHING - this.density[r];
                 match solve {
-                    Solve::Density => POSITION_CORRECTION * (1.0 - this.density[r]) - dt * rate,
-                    Solve::Divergence => -rate.max(0.0),
+                    Solve::Density => POSITION_CORRECTION * room - dt * rate,
+                    Solve::Divergence => (room / last_dt).max(0.0) - rate.max(0.0),
                 }
             })
             .collect();
@@ -330,10 +346,13 @@ impl Contacts {
         }
     }
 
-    /// Coulomb friction from each row's normal impulse, opposing the sliding of its sample
-    /// against the weighted mean velocity of its foreign neighbours, capped so that the body's
-    /// n_c contact samples together cannot reverse the sliding in one step. Computed from the
-    /// velocities after the solve, then applied.
+    /// Coulomb friction from each row's normal impulse N_r: opposing the sliding of its sample
+    /// against the weighted mean velocity of its foreign neighbours, at most μ N_r in all, and in
+    /// each pass at most what stops the sliding when the body's n_c contact samples all push
+    /// (the PR's anti-reversal cap, with the lever arm x_r − c). The cap counts the rotation a
+    /// push also causes, so one pass stops only part of the sliding: a box at rest on a 10° slope
+    /// (μ = 0.2, tan θ < μ) crept at 0.1 m/s² with a single pass. `FRICTION_PASSES` passes
+    /// (Jacobi over the rows, the bodies' velocities updated between them) spend the budget.
     pub(crate) fn friction(
         &self,
         dt: Real,
@@ -343,57 +362,77 @@ impl Contacts {
         motion: &[Motion],
         body_of: &[u32],
     ) {
-        let vel = |s: usize| {
-            let b = &bodies[body_of[s] as usize];
-            b.velocity + b.angular_velocity.cross(lever[s])
-        };
-        let impulses: Vec<Vec3> = (0..self.rows())
+        let mut budget: Vec<Real> = (0..self.rows())
             .map(|r| {
-                let s = self.sample[r] as usize;
-                let b = body_of[s] as usize;
-                let mu = bodies[b].friction;
-                if mu <= 0.0 {
-                    return Vec3::ZERO;
-                }
-                let n = self.normal[r];
-                let normal_impulse = self.impulse[r].dot(n).abs() / dt;
-                if normal_impulse == 0.0 {
-                    return Vec3::ZERO;
-                }
-                let (a, e) = (self.offsets[r] as usize, self.offsets[r + 1] as usize);
-                let (mut vk, mut wsum) = (Vec3::ZERO, 0.0);
-                for (&kb, &w) in self.other[a..e].iter().zip(&self.weight[a..e]) {
-                    let kb = kb as usize;
-                    if kb >= first {
-                        vk += vel(kb - first) * w;
-                    }
-                    wsum += w;
-                }
-                let rel = vel(s) - vk / wsum;
-                let slide = rel - n * rel.dot(n);
-                let speed = slide.length();
-                if speed < 1e-9 {
-                    return Vec3::ZERO;
-                }
-                let t = slide / speed;
-                let k = mobility(&motion[b], lever[s], t);
-                let cap = if k > 0.0 {
-                    speed / (self.per_body[b] as Real * k)
-                } else {
+                let mu = bodies[body_of[self.sample[r] as usize] as usize].friction;
+                if self.inv_diag[r] == 0.0 {
                     0.0
-                };
-                -t * (mu * normal_impulse).min(cap)
+                } else {
+                    mu * self.impulse[r].length() / dt
+                }
             })
             .collect();
-        for (r, j) in impulses.iter().enumerate() {
-            let s = self.sample[r] as usize;
-            let m = &motion[body_of[s] as usize];
-            let b = &mut bodies[body_of[s] as usize];
-            if b.kinematic {
-                continue;
+        for _ in 0..FRICTION_PASSES {
+            let vel = |s: usize| {
+                let b = &bodies[body_of[s] as usize];
+                b.velocity + b.angular_velocity.cross(lever[s])
+            };
+            let impulses: Vec<Vec3> = (0..self.rows())
+                .map(|r| {
+                    if budget[r] <= 0.0 {
+                        return Vec3::ZERO;
+                    }
+                    let s = self.sample[r] as usize;
+                    let b = body_of[s] as usize;
+                    // The contact normal is the direction of the row's push (the mean of its
+                    // kernel gradients), not the sample's surface normal: along a box's edges
+                    // that normal is diagonal, and N taken along it carried 18 % less than the
+                    // body's weight.
+                    let n = self.impulse[r].normalize_or_zero();
+                    let (a, e) = (self.offsets[r] as usize, self.offsets[r + 1] as usize);
+                    let (mut vk, mut wsum) = (Vec3::ZERO, 0.0);
+                    for (&kb, &w) in self.other[a..e].iter().zip(&self.weight[a..e]) {
+                        let kb = kb as usize;
+                        if kb >= first {
+                            vk += vel(kb - first) * w;
+                        }
+                        wsum += w;
+                    }
+                    let rel = vel(s) - vk / wsum;
+                    let slide = rel - n * rel.dot(n);
+                    let speed = slide.length();
+                    if speed < 1e-9 {
+                        return Vec3::ZERO;
+                    }
+                    let t = slide / speed;
+                    let k = mobility(&motion[b], lever[s], t);
+                    let cap = if k > 0.0 {
+                        speed / (self.per_body[b] as Real * k)
+                    } else {
+                        0.0
+                    };
+                    -t * budget[r].min(cap)
+                })
+                .collect();
+            let mut any = false;
+            for (r, j) in impulses.iter().enumerate() {
+                if *j == Vec3::ZERO {
+                    continue;
+                }
+                any = true;
+                budget[r] -= j.length();
+                let s = self.sample[r] as usize;
+                let m = &motion[body_of[s] as usize];
+                let b = &mut bodies[body_of[s] as usize];
+                if b.kinematic {
+                    continue;
+                }
+                b.velocity += *j * m.inv_mass;
+                b.angular_velocity += m.inv_inertia * lever[s].cross(*j);
             }
-            b.velocity += *j * m.inv_mass;
-            b.angular_velocity += m.inv_inertia * lever[s].cross(*j);
+            if !any {
+                break;
+            }
         }
     }
 }

@@ -252,6 +252,13 @@ impl RigidBodies {
         self.first
     }
 
+    /// Outward unit normal of each sample, in the world frame now.
+    pub fn sample_normals(&self) -> Vec<Vec3> {
+        (0..self.local.len())
+            .map(|s| self.bodies[self.body_of[s] as usize].orientation * self.local_normal[s])
+            .collect()
+    }
+
     /// Body of each sample.
     pub fn sample_bodies(&self) -> &[u32] {
         &self.body_of
@@ -420,9 +427,6 @@ impl PressureCoupling for RigidBodies {
             ..Motion::default()
         }));
         self.transpose_fluid(b);
-        let normals: Vec<Vec3> = (0..n)
-            .map(|s| self.bodies[self.body_of[s] as usize].orientation * self.local_normal[s])
-            .collect();
         crate::with_kernel!(b.ctx.kernel, b.ctx.support, |k| {
             self.contacts.build(
                 k,
@@ -430,7 +434,6 @@ impl PressureCoupling for RigidBodies {
                 self.first,
                 &self.x,
                 &self.lever,
-                &normals,
                 &self.volume,
                 &self.body_of,
                 &self.bodies,
@@ -474,7 +477,8 @@ impl PressureCoupling for RigidBodies {
             samples.v[first + s] = m.v + m.w.cross(self.lever[s]);
         }
         samples.moving = true;
-        self.contacts.begin(solve, dt, warm, first, &samples.v);
+        self.contacts
+            .begin(solve, dt, self.last_dt.max(1e-6), warm, first, &samples.v);
         true
     }
 
