@@ -397,3 +397,53 @@ def test_a_method_field_reaches_numpy_and_frames(tmp_path):
     sim.write_frame(tmp_path / "n.ply", attributes=["surface_normal"])
     head = (tmp_path / "n.ply").read_bytes()[:400].decode("latin-1")
     assert "property float nx" in head and "property float nz" in head
+
+
+def bodies_scene():
+    """A dynamic box falling onto a floor and a kinematic box moved by script, no fluid, d = 2 cm."""
+    return {
+        "simulation": {
+            "particle_radius": 0.01,
+            "end_time": 1.0,
+            "pressure": {"method": "dfsph"},
+        },
+        "materials": {"water": {"density": 1000}},
+        "objects": [
+            {"type": "wall_block", "min": [-0.2, -0.06, -0.2], "max": [0.8, 0.0, 0.4]},
+            {"type": "rigid_box", "min": [0, 0.2, 0], "max": [0.1, 0.3, 0.1], "density": 500},
+            {
+                "type": "rigid_box",
+                "min": [0.4, 0.2, 0],
+                "max": [0.5, 0.3, 0.1],
+                "density": 500,
+                "kinematic": True,
+            },
+        ],
+    }
+
+
+def test_rigid_bodies_are_read_and_kinematic_ones_scripted_from_python():
+    sim = unisph.Simulation.from_dict(bodies_scene())
+    assert sim.body_names == ["objects[1]", "objects[2]"]
+    assert sim.body_position.shape == (2, 3)
+    assert sim.body_orientation.shape == (2, 4)
+    np.testing.assert_allclose(sim.body_orientation[:, 3], 1.0)
+    start = sim.body_position.copy()
+    sim.set_body_velocity(1, [0.5, 0.0, 0.0])
+    sim.advance(0.1)
+    # The dynamic box falls freely for 0.1 s (it starts 0.2 m above the floor): y drops by g t²/2,
+    # and by up to 10 % more (semi-implicit Euler moves with the end-of-step velocity: over n
+    # steps it falls g t²/2 (1 + 1/n), 5 % at the ~20 steps of these 0.1 s); the kinematic one
+    # moves by its scripted velocity and does not fall.
+    drop = start[0, 1] - sim.body_position[0, 1]
+    free = 0.5 * 9.81 * 0.1**2
+    assert 0.99 * free < drop < 1.1 * free, drop
+    assert abs(sim.body_position[1, 0] - start[1, 0] - 0.05) < 1e-4
+    assert abs(sim.body_position[1, 1] - start[1, 1]) < 1e-6
+    assert sim.body_velocity[0, 1] < -0.9
+    with pytest.raises(ValueError, match="dynamic"):
+        sim.set_body_velocity(0, [1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="does not exist"):
+        sim.set_body_velocity(5, [1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="3 numbers"):
+        sim.set_body_velocity(1, [1.0, 0.0])

@@ -61,6 +61,31 @@ class Simulation:
     @property
     def materials(self) -> list[str]:
         """Material names; `material[k]` indexes this list."""
+    @property
+    def body_names(self) -> list[str]:
+        """The rigid bodies' names (their JSON paths, "objects[3]"); row b of every body array is
+        body b. Empty without rigid bodies."""
+    @property
+    def body_position(self) -> npt.NDArray[np.floating]:
+        """Centres of mass of the rigid bodies (m), shape (bodies, 3), a copy."""
+    @property
+    def body_orientation(self) -> npt.NDArray[np.floating]:
+        """Orientations as unit quaternions (x, y, z, w), shape (bodies, 4), a copy."""
+    @property
+    def body_velocity(self) -> npt.NDArray[np.floating]:
+        """Velocities of the bodies' centres (m/s), shape (bodies, 3), a copy."""
+    @property
+    def body_angular_velocity(self) -> npt.NDArray[np.floating]:
+        """Angular velocities (rad/s, world frame), shape (bodies, 3), a copy."""
+    def set_body_velocity(
+        self,
+        body: int,
+        velocity: Sequence[float],
+        angular_velocity: Optional[Sequence[float]] = None,
+    ) -> None:
+        """Script a kinematic body ("kinematic": true): its velocity and angular velocity from
+        the next step on. ValueError for a dynamic body, an unknown index or values that are not
+        three finite numbers."""
 
     def step(self, max_dt: Optional[float] = None) -> float:
         """One adaptive step of at most `max_dt` s; returns Δt. Raises SimulationError, or

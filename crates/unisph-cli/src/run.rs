@@ -101,6 +101,10 @@ struct Writer {
     formats: Vec<Format>,
     attributes: Vec<String>,
     pvd: Option<PvdSeries>,
+    /// With rigid bodies: their samples' VTU series, and `bodies.csv` (one row per body and
+    /// frame), appended and flushed at every frame.
+    bodies_pvd: Option<PvdSeries>,
+    bodies_csv: Option<std::io::BufWriter<std::fs::File>>,
 }
 
 impl Writer {
@@ -114,12 +118,25 @@ impl Writer {
         let pvd = formats
             .contains(&Format::Vtu)
             .then(|| PvdSeries::new(&dir.join(format!("{name}.pvd"))));
+        let has_bodies = built.summary.rigid_bodies > 0;
+        let bodies_pvd = (has_bodies && formats.contains(&Format::Vtu))
+            .then(|| PvdSeries::new(&dir.join(format!("{name}_bodies.pvd"))));
+        let bodies_csv = if has_bodies {
+            use std::io::Write;
+            let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("bodies.csv"))?);
+            f.write_all(unisph_io::BODY_CSV_HEADER.as_bytes())?;
+            Some(f)
+        } else {
+            None
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
             name,
             formats,
             attributes: built.config.attributes.clone(),
             pvd,
+            bodies_pvd,
+            bodies_csv,
         })
     }
 
@@ -145,6 +162,27 @@ impl Writer {
                 }
                 Format::Ply => unisph_io::write_ply(&path, &frame)?,
             }
+        }
+        if let Some(samples) = Frame::bodies(world) {
+            for f in self.formats.clone() {
+                let ext = Self::sub(f);
+                let rel = format!("{ext}/{}_bodies_{index:06}.{ext}", self.name);
+                let path = self.dir.join(&rel);
+                match f {
+                    Format::Vtu => {
+                        unisph_io::write_vtu(&path, &samples)?;
+                        if let Some(pvd) = &mut self.bodies_pvd {
+                            pvd.push(world.time, &rel)?;
+                        }
+                    }
+                    Format::Ply => unisph_io::write_ply(&path, &samples)?,
+                }
+            }
+        }
+        if let Some(csv) = &mut self.bodies_csv {
+            use std::io::Write;
+            csv.write_all(unisph_io::body_csv_rows(world, index).as_bytes())?;
+            csv.flush()?;
         }
         Ok(())
     }

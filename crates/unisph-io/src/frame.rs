@@ -79,6 +79,36 @@ impl Frame {
         })
     }
 
+    /// The rigid bodies' surface samples (`unisph::rigid`), if the world has bodies: positions,
+    /// the `body` each belongs to (its index in the scene's order of rigid objects) and the
+    /// sample's `velocity`.
+    pub fn bodies(world: &World) -> Option<Self> {
+        let rigid = world.stage::<unisph::rigid::RigidBodies>()?;
+        let first = rigid.first_sample();
+        let n = rigid.sample_count();
+        let b = &world.boundary;
+        Some(Frame {
+            time: world.time,
+            positions: b.x[first..first + n].to_vec(),
+            columns: vec![
+                Column {
+                    name: "body",
+                    ply_prefix: "body",
+                    values: FieldValues::Integer(
+                        rigid.sample_bodies().iter().map(|&i| i as i32).collect(),
+                    ),
+                },
+                Column {
+                    name: "velocity",
+                    ply_prefix: "velocity",
+                    values: FieldValues::Vector(
+                        (first..first + n).map(|s| b.velocity(s)).collect(),
+                    ),
+                },
+            ],
+        })
+    }
+
     pub fn len(&self) -> usize {
         self.positions.len()
     }

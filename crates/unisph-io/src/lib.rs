@@ -2,11 +2,13 @@
 //! (Blender, Houdini). Every file is written atomically: a temporary file in the same folder, then
 //! a rename, so a reader never sees half a frame and a crash leaves earlier frames intact.
 
+mod bodies;
 mod frame;
 mod ply;
 mod pvd;
 mod vtu;
 
+pub use bodies::{body_csv_rows, BODY_CSV_HEADER};
 pub use frame::{Column, Frame, UnknownField};
 pub use ply::write_ply;
 pub use pvd::PvdSeries;

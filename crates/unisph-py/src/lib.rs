@@ -107,6 +107,28 @@ impl Simulation {
         .map_err(simulation_error)
     }
 
+    fn bodies(&self) -> Option<&unisph::rigid::RigidBodies> {
+        self.world().stage::<unisph::rigid::RigidBodies>()
+    }
+
+    /// One row per rigid body, `row(b)` its values; shape (bodies, width).
+    fn body_rows<'py>(
+        &self,
+        py: Python<'py>,
+        row: impl Fn(&unisph::rigid::Body) -> Vec<Real>,
+    ) -> Bound<'py, PyArray2<Real>> {
+        let rows: Vec<Vec<Real>> = self
+            .bodies()
+            .map_or_else(Vec::new, |r| r.bodies.iter().map(&row).collect());
+        let width = rows.first().map_or(3, |r| r.len());
+        let n = rows.len();
+        let flat: Vec<Real> = rows.into_iter().flatten().collect();
+        // The shape matches the data by construction.
+        PyArray1::from_vec(py, flat)
+            .reshape([n, width])
+            .unwrap_or_else(|_| PyArray2::zeros(py, [n, width], false))
+    }
+
     /// Row k = the particle with id k.
     fn by_id<T: Copy>(&self, values: &[T]) -> Vec<T> {
         self.world()
@@ -503,6 +525,73 @@ impl Simulation {
         }
         d.set_item("compression", s.compression)?;
         Ok(d)
+    }
+
+    /// The rigid bodies' names (their JSON paths, "objects[3]"), in the scene's order; row b of
+    /// every body array below is body b.
+    #[getter]
+    fn body_names(&self) -> Vec<String> {
+        self.bodies().map_or_else(Vec::new, |r| {
+            r.bodies.iter().map(|b| b.name.clone()).collect()
+        })
+    }
+
+    /// Centres of mass of the rigid bodies (m), shape (bodies, 3), a copy.
+    #[getter]
+    fn body_position<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<Real>> {
+        self.body_rows(py, |b| b.position.to_array().to_vec())
+    }
+
+    /// Orientations of the rigid bodies as unit quaternions (x, y, z, w), shape (bodies, 4).
+    #[getter]
+    fn body_orientation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<Real>> {
+        self.body_rows(py, |b| b.orientation.to_array().to_vec())
+    }
+
+    /// Velocities of the rigid bodies' centres (m/s), shape (bodies, 3).
+    #[getter]
+    fn body_velocity<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<Real>> {
+        self.body_rows(py, |b| b.velocity.to_array().to_vec())
+    }
+
+    /// Angular velocities of the rigid bodies (rad/s, world frame), shape (bodies, 3).
+    #[getter]
+    fn body_angular_velocity<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<Real>> {
+        self.body_rows(py, |b| b.angular_velocity.to_array().to_vec())
+    }
+
+    /// Script a kinematic rigid body (`"kinematic": true` in the scene): its velocity (m/s) and
+    /// angular velocity (rad/s) from the next step on. Raises ValueError for a dynamic body, an
+    /// index past the last body, or values that are not three finite numbers.
+    #[pyo3(signature = (body, velocity, angular_velocity=None))]
+    fn set_body_velocity(
+        &mut self,
+        body: usize,
+        velocity: Vec<f64>,
+        angular_velocity: Option<Vec<f64>>,
+    ) -> PyResult<()> {
+        let three = |name: &str, v: &[f64]| -> PyResult<Vec3> {
+            if v.len() != 3 {
+                return Err(PyValueError::new_err(format!(
+                    "{name}: expected 3 numbers, found {}",
+                    v.len()
+                )));
+            }
+            Ok(Vec3::new(v[0] as Real, v[1] as Real, v[2] as Real))
+        };
+        let v = three("velocity", &velocity)?;
+        let w = three(
+            "angular_velocity",
+            &angular_velocity.unwrap_or(vec![0.0; 3]),
+        )?;
+        let Some(rigid) = self.built.world.stage_mut::<unisph::rigid::RigidBodies>() else {
+            return Err(PyValueError::new_err(
+                "body: this scene has no rigid bodies",
+            ));
+        };
+        rigid
+            .set_kinematic_velocity(body, v, w)
+            .map_err(PyValueError::new_err)
     }
 
     /// The names of the per-particle fields this simulation can give (`field`, `write_frame`):

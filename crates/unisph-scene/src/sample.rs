@@ -115,6 +115,40 @@ pub fn mesh_surface(mesh: &TriMesh, d: f64) -> Vec<P3> {
     thin(&raw, 0.5 * d)
 }
 
+/// As [`mesh_surface`], with each sample's unit normal (its triangle's, by the winding: outward
+/// for a mesh oriented counter-clockwise seen from outside).
+pub fn mesh_surface_with_normals(mesh: &TriMesh, d: f64) -> Vec<(P3, P3)> {
+    let mut raw = Vec::new();
+    let mut normals = Vec::new();
+    for t in &mesh.triangles {
+        let [p, q, r] = t.map(|i| mesh.vertices[i as usize]);
+        let (u, v) = (
+            [0, 1, 2].map(|k| q[k] - p[k]),
+            [0, 1, 2].map(|k| r[k] - p[k]),
+        );
+        let n = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        if len == 0.0 {
+            continue;
+        }
+        let n = n.map(|c| c / len);
+        let one = TriMesh {
+            vertices: vec![p, q, r],
+            triangles: vec![[0, 1, 2]],
+        };
+        for x in mesh_surface(&one, d) {
+            raw.push(x);
+            normals.push(n);
+        }
+    }
+    let kept = thin_indices(&raw, 0.5 * d);
+    kept.into_iter().map(|i| (raw[i], normals[i])).collect()
+}
+
 /// Why `mesh` does not bound a volume, if it does not: every edge must be shared by exactly two
 /// triangles.
 pub fn check_closed(mesh: &TriMesh) -> Result<(), String> {
@@ -132,7 +166,7 @@ pub fn check_closed(mesh: &TriMesh) -> Result<(), String> {
     open.sort();
     let ((a, b), n) = open[0];
     Err(format!(
-        "the mesh is not closed: {} of its {} edges are not shared by exactly two triangles (the edge between vertices {} and {} borders {n}); an elastic body needs a closed surface",
+        "the mesh is not closed: {} of its {} edges are not shared by exactly two triangles (the edge between vertices {} and {} borders {n}); a body needs a closed surface",
         open.len(),
         edges.len(),
         a + 1,
@@ -143,7 +177,7 @@ pub fn check_closed(mesh: &TriMesh) -> Result<(), String> {
 /// Generalised winding number of the closed `mesh` about `p` (Jacobson et al. 2013): the
 /// solid angle its triangles subtend over 4π, by the formula of Van Oosterom & Strackee 1983.
 /// ±1 inside (by orientation), 0 outside.
-fn winding_number(mesh: &TriMesh, p: P3) -> f64 {
+pub(crate) fn winding_number(mesh: &TriMesh, p: P3) -> f64 {
     let sub = |u: P3| [u[0] - p[0], u[1] - p[1], u[2] - p[2]];
     let dot = |u: P3, v: P3| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
     let norm = |u: P3| dot(u, u).sqrt();
@@ -183,11 +217,20 @@ pub fn fill_mesh(mesh: &TriMesh, d: f64) -> Result<Vec<P3>, String> {
 
 /// Keep points in order, dropping any closer than `min_dist` to one already kept.
 pub fn thin(points: &[P3], min_dist: f64) -> Vec<P3> {
+    thin_indices(points, min_dist)
+        .into_iter()
+        .map(|i| points[i])
+        .collect()
+}
+
+/// The indices [`thin`] keeps.
+fn thin_indices(points: &[P3], min_dist: f64) -> Vec<usize> {
     let cell = |p: &P3| p.map(|x| (x / min_dist).floor() as i64);
     let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
     let mut kept: Vec<P3> = Vec::new();
+    let mut index = Vec::new();
     let r2 = min_dist * min_dist;
-    'points: for p in points {
+    'points: for (i, p) in points.iter().enumerate() {
         let c = cell(p);
         for dx in -1..=1 {
             for dy in -1..=1 {
@@ -206,8 +249,9 @@ pub fn thin(points: &[P3], min_dist: f64) -> Vec<P3> {
         }
         grid.entry(c).or_default().push(kept.len());
         kept.push(*p);
+        index.push(i);
     }
-    kept
+    index
 }
 
 #[cfg(test)]

@@ -265,6 +265,8 @@ tagged!(
         "rigid_box" => RigidBox(RigidBoxSpec),
         /// A rigid sphere.
         "rigid_sphere" => RigidSphere(RigidSphereSpec),
+        /// A rigid body bounded by a closed OBJ triangle mesh (outward winding).
+        "rigid_mesh" => RigidMesh(RigidMeshSpec),
     }
 );
 
@@ -290,6 +292,21 @@ pub struct RigidSphereSpec {
     pub body: RigidProps,
 }
 
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct RigidMeshSpec {
+    /// Path of the OBJ file, relative to the scene file. The mesh must be closed.
+    pub path: String,
+    /// Uniform scale applied to the mesh's vertices (dimensionless).
+    #[serde(default = "default_scale")]
+    pub scale: f64,
+    /// Translation applied after scaling (m).
+    #[serde(default)]
+    pub translation: [f64; 3],
+    #[serde(flatten)]
+    pub body: RigidProps,
+}
+
 /// What a rigid body is made of and how it starts.
 #[derive(Deserialize, JsonSchema, Debug, Clone, Default)]
 pub struct RigidProps {
@@ -311,6 +328,9 @@ pub struct RigidProps {
     /// Moved by its velocity alone: it pushes, nothing pushes it (a paddle, a lid).
     #[serde(default)]
     pub kinematic: bool,
+    /// Initial rotation about the body's centre (degrees): about x, then y, then z.
+    #[serde(default)]
+    pub rotation: [f64; 3],
 }
 
 fn default_friction() -> f64 {

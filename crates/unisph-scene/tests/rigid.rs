@@ -269,3 +269,335 @@ fn bad_rigid_bodies_are_refused_with_their_json_path() {
         assert!(e.contains(path) && e.contains(words), "{objects}: {e}");
     }
 }
+
+// A stack of 5 boxes (0.1 m, d = 2 cm, 500 kg/m³) placed touching on a floor, no fluid: over 10 s
+// no box drifts by more than a particle radius and the stack gains no energy (METHODS.md §11).
+#[test]
+fn a_stack_of_five_boxes_stays_put_for_ten_seconds() {
+    let boxes: Vec<String> = (0..5)
+        .map(|k| {
+            let (lo, hi) = (0.1 * k as f64, 0.1 * (k + 1) as f64);
+            format!(
+                r#"{{ "type": "rigid_box", "min": [0, {lo}, 0], "max": [0.1, {hi}, 0.1], "density": 500 }}"#
+            )
+        })
+        .collect();
+    let mut w = common::scene(&format!(
+        r#"{{
+  "simulation": {{ "particle_radius": 0.01, "end_time": 10, "pressure": {{ "method": "dfsph" }} }},
+  "materials": {{ "water": {{ "density": 1000 }} }},
+  "objects": [
+    {{ "type": "wall_block", "min": [-0.2, -0.06, -0.2], "max": [0.3, 0, 0.3] }},
+    {}
+  ]
+}}"#,
+        boxes.join(", ")
+    ))
+    .world;
+    let start: Vec<_> = bodies(&w).bodies.iter().map(|b| b.position).collect();
+    let energy = |w: &World| -> f64 {
+        bodies(w)
+            .bodies
+            .iter()
+            .map(|b| b.kinetic_energy() as f64)
+            .sum()
+    };
+    // Potential energy scale: the stack's weight times its height.
+    let scale = bodies(&w).bodies.iter().map(|b| b.mass as f64).sum::<f64>() * 9.81 * 0.5;
+    let (mut early, mut worst) = (0.0f64, 0.0f64);
+    let mut t = 0.0;
+    while t < 10.0 - 1e-9 {
+        t += 0.5;
+        run_until(&mut w, t);
+        let e = energy(&w);
+        if t <= 1.0 {
+            early = early.max(e);
+        }
+        worst = worst.max(e);
+        let drift = bodies(&w)
+            .bodies
+            .iter()
+            .zip(&start)
+            .map(|(b, s)| (b.position - *s).length() as f64)
+            .fold(0.0, f64::max);
+        println!("t {t:.1} s: largest drift {drift:.5} m, kinetic energy {e:.3e} J (scale {scale:.2} J), iterations {:?}", w.stats.solve("rigid").map(|r| r.iterations));
+        assert!(drift < 0.01, "t = {t} s: a box drifted {drift} m");
+    }
+    assert!(worst < 1e-4 * scale, "kinetic energy up to {worst:.3e} J");
+    assert!(
+        worst <= early.max(1e-6 * scale),
+        "energy grew: {early:.3e} J early, {worst:.3e} J at most"
+    );
+}
+
+/// The height (m) of the free surface at (x, z): where the fluid's volume fraction
+/// φ(y) = Σ_j V_j W(x − x_j) falls through ½, scanning down from above the highest particle.
+fn surface_at(w: &World, x: f64, z: f64) -> f64 {
+    use unisph::kernel::{CubicSpline, Kernel};
+    let p = &w.particles;
+    let k = CubicSpline::new(w.settings.support_radius);
+    let top = p.x.iter().map(|x| x.y as f64).fold(f64::MIN, f64::max) + 0.05;
+    let phi = |y: f64| -> f64 {
+        let q = unisph::Vec3::new(x as Real, y as Real, z as Real);
+        (0..p.len())
+            .map(|j| (p.rest_volume[j] * k.value(q - p.x[j])) as f64)
+            .sum()
+    };
+    let mut y = top;
+    while y > 0.0 && phi(y) < 0.5 {
+        y -= 0.0005;
+    }
+    y
+}
+
+/// A 0.32 × 0.2 × 0.32 m pool (d = 2 cm) after 1.5 s, with or without a sphere of radius 8 cm
+/// and density 3000 kg/m³ dropped in at its centre; the mean surface height near the four
+/// corners, and the world.
+fn pool_with_sphere(sphere: bool) -> (f64, World) {
+    let body = if sphere {
+        r#", { "type": "rigid_sphere", "center": [0.16, 0.3, 0.16], "radius": 0.08, "density": 3000 }"#
+    } else {
+        ""
+    };
+    let mut w = common::scene(&format!(
+        r#"{{
+  "simulation": {{ "particle_radius": 0.01, "end_time": 2, "pressure": {{ "method": "dfsph" }} }},
+  "materials": {{ "water": {{ "density": 1000, "viscosity": {{ "method": "standard", "dynamic_viscosity": 1 }} }} }},
+  "objects": [
+    {{ "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.32, 0.2, 0.32] }},
+    {{ "type": "box_container", "min": [0, 0, 0], "max": [0.32, 0.5, 0.32] }}{body}
+  ]
+}}"#
+    ))
+    .world;
+    run_until(&mut w, 1.5);
+    let corners = [(0.05, 0.05), (0.27, 0.05), (0.05, 0.27), (0.27, 0.27)];
+    let level = corners
+        .iter()
+        .map(|&(x, z)| surface_at(&w, x, z))
+        .sum::<f64>()
+        / 4.0;
+    (level, w)
+}
+
+// Two-way coupling: a heavy sphere sunk to the floor of a pool raises its surface by its own
+// volume over the pool's area, within 5 % (against the same pool without it, so that the
+// surface measure's offset cancels).
+#[test]
+fn a_sunken_sphere_raises_the_water_by_its_volume() {
+    let (without, _) = pool_with_sphere(false);
+    let (with, w) = pool_with_sphere(true);
+    let b = &bodies(&w).bodies[0];
+    let expected = 4.0 / 3.0 * std::f64::consts::PI * 0.08f64.powi(3) / (0.32 * 0.32);
+    let rise = with - without;
+    println!(
+        "surface {without:.4} m without, {with:.4} m with the sphere (centre at y = {:.4} m, v = {}): rise {rise:.4} m, expected {expected:.4} m",
+        b.position.y, b.velocity
+    );
+    assert!(
+        b.position.y < 0.1,
+        "the sphere sank: centre at {}",
+        b.position.y
+    );
+    assert!(
+        (rise - expected).abs() < 0.05 * expected,
+        "rise {rise:.4} m, expected {expected:.4} m"
+    );
+}
+
+// Two-way coupling with a solid: a Peer 2018 elastic cube dropped onto a rigid block bounces
+// off it, and no elastic particle comes closer than half a spacing to a block sample.
+#[test]
+fn an_elastic_cube_bounces_off_a_rigid_block_without_interpenetration() {
+    let mut w = common::scene(
+        r#"{
+  "simulation": { "particle_radius": 0.01, "end_time": 1, "pressure": { "method": "dfsph" } },
+  "materials": { "rubber": { "density": 1000,
+    "elasticity": { "method": "peer2018", "youngs_modulus": 1e5, "poisson_ratio": 0.3 } } },
+  "objects": [
+    { "type": "wall_block", "min": [-0.2, -0.06, -0.2], "max": [0.4, 0, 0.4] },
+    { "type": "rigid_box", "min": [0, 0, 0], "max": [0.2, 0.1, 0.2], "density": 2000 },
+    { "type": "elastic_block", "material": "rubber", "min": [0.06, 0.2, 0.06], "max": [0.14, 0.28, 0.14] }
+  ]
+}"#,
+    )
+    .world;
+    let d = 0.02;
+    let (mut closest, mut rebound) = (f64::MAX, f64::MIN);
+    let mut landed = false;
+    let mut t = 0.0;
+    while t < 0.6 - 1e-9 {
+        t += 0.005;
+        run_until(&mut w, t);
+        let rigid = bodies(&w);
+        let (first, n) = (rigid.first_sample(), rigid.sample_count());
+        let samples = &w.boundary.x[first..first + n];
+        for x in &w.particles.x {
+            for s in samples {
+                closest = closest.min((*x - *s).length() as f64);
+            }
+        }
+        let vy = w.particles.v.iter().map(|v| v.y as f64).sum::<f64>() / w.particles.len() as f64;
+        landed |= vy < -1.0;
+        if landed {
+            rebound = rebound.max(vy);
+        }
+    }
+    println!(
+        "closest approach {closest:.4} m (half a spacing {:.4}), largest rebound {rebound:.3} m/s",
+        0.5 * d
+    );
+    assert!(
+        closest >= 0.5 * d,
+        "an elastic particle came {closest} m from the block"
+    );
+    assert!(
+        rebound > 0.1,
+        "the cube did not bounce: mean vertical velocity at most {rebound}"
+    );
+}
+
+// The heavy end of the density-ratio range (METHODS.md §11): a box of ratio 10 dropped into the
+// pool sinks to the floor and rests there, at the fluid's time step (the mean step over the run
+// at least 1 ms; the fluid's CFL allows 2–4 ms here).
+#[test]
+fn a_box_of_density_ratio_10_sinks_and_rests_stably() {
+    let mut w = common::scene(
+        r#"{
+  "simulation": { "particle_radius": 0.01, "end_time": 3, "pressure": { "method": "dfsph" } },
+  "materials": { "water": { "density": 1000, "viscosity": { "method": "standard", "dynamic_viscosity": 1 } } },
+  "objects": [
+    { "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.4, 0.2, 0.4] },
+    { "type": "rigid_box", "min": [0.12, 0.22, 0.12], "max": [0.28, 0.38, 0.28], "density": 10000 },
+    { "type": "box_container", "min": [0, 0, 0], "max": [0.4, 0.5, 0.4] }
+  ]
+}"#,
+    )
+    .world;
+    let mut t = 0.0;
+    while t < 2.0 - 1e-9 {
+        t += 0.1;
+        run_until(&mut w, t);
+        let b = &bodies(&w).bodies[0];
+        println!(
+            "t {t:.1}: bottom {:.4} m, vy {:.3} m/s, steps {}, fastest particle {:.2} m/s",
+            b.position.y - 0.08,
+            b.velocity.y,
+            w.steps,
+            w.last_v_max
+        );
+    }
+    let b = &bodies(&w).bodies[0];
+    let bottom = b.position.y as f64 - 0.08;
+    assert!(
+        bottom < 0.03,
+        "the box rests on the floor: its bottom is at {bottom} m"
+    );
+    assert!(
+        b.velocity.length() < 0.05,
+        "at rest: {} m/s",
+        b.velocity.length()
+    );
+    let mean_dt = w.time / w.steps as f64;
+    assert!(mean_dt >= 1e-3, "mean step {mean_dt} s");
+}
+
+// A rigid body from a closed OBJ mesh: the unit cube scaled to 0.12 m has the mass, centre and
+// inertia of the same rigid_box (from the solid, by the divergence theorem) within 1e-5, and
+// about as many samples; an open mesh is refused, naming its path.
+#[test]
+fn a_mesh_body_has_the_mass_properties_of_its_solid() {
+    let w = common::scene_with_meshes(
+        r#"{
+  "simulation": { "particle_radius": 0.01, "end_time": 1, "gravity": [0, 0, 0], "pressure": { "method": "dfsph" } },
+  "materials": { "water": { "density": 1000 } },
+  "objects": [
+    { "type": "rigid_mesh", "path": "meshes/unit_box.obj", "scale": 0.12, "translation": [0.3, 0.3, 0.3], "density": 500 },
+    { "type": "rigid_box", "min": [0, 0, 0], "max": [0.12, 0.12, 0.12], "density": 500 }
+  ]
+}"#,
+    )
+    .world;
+    let b = &bodies(&w).bodies;
+    let (mesh, cube) = (&b[0], &b[1]);
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-12);
+    assert!(
+        rel(mesh.mass as f64, cube.mass as f64) < 1e-5,
+        "{} vs {}",
+        mesh.mass,
+        cube.mass
+    );
+    let shift = mesh.position - cube.position - unisph::Vec3::splat(0.3);
+    assert!(
+        shift.length() < 1e-5,
+        "centre {} vs {}",
+        mesh.position,
+        cube.position
+    );
+    for (a, c) in mesh
+        .inertia
+        .to_cols_array()
+        .iter()
+        .zip(cube.inertia.to_cols_array())
+    {
+        assert!(
+            (a - c).abs() < 1e-5 * cube.inertia.x_axis.x,
+            "inertia {} vs {}",
+            mesh.inertia,
+            cube.inertia
+        );
+    }
+    let counts: Vec<usize> = b.iter().map(|b| b.samples.len()).collect();
+    println!("samples: mesh {}, box {}", counts[0], counts[1]);
+    assert!(
+        counts[0] as f64 > 0.7 * counts[1] as f64 && (counts[0] as f64) < 1.5 * counts[1] as f64
+    );
+    let open = r#"{
+  "simulation": { "particle_radius": 0.01, "end_time": 1, "pressure": { "method": "dfsph" } },
+  "materials": { "water": { "density": 1000 } },
+  "objects": [ { "type": "rigid_mesh", "path": "meshes/floor.obj", "density": 500 } ]
+}"#;
+    let s = unisph_scene::schema::parse(open).unwrap();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes");
+    let e = unisph_scene::build(&s, &dir, "test")
+        .err()
+        .expect("an open mesh is refused")
+        .to_string();
+    assert!(
+        e.contains("objects[0].path") && e.contains("not closed"),
+        "{e}"
+    );
+}
+
+// Under WCSPH the coupling is explicit (the bodies take the step's pressure force on their
+// samples): a box of density ratio 0.5 still floats at its Archimedes depth within a diameter.
+#[test]
+fn a_box_floats_under_wcsph_too() {
+    let (d, side, area, ratio) = (0.02, 0.12, 0.3 * 0.3, 0.5);
+    let mut w = common::scene(
+        r#"{
+  "simulation": { "particle_radius": 0.01, "end_time": 2, "pressure": { "method": "wcsph" } },
+  "materials": { "water": { "density": 1000, "viscosity": { "method": "standard", "dynamic_viscosity": 1 } } },
+  "objects": [
+    { "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.3, 0.14, 0.3] },
+    { "type": "rigid_box", "min": [0.09, 0.16, 0.09], "max": [0.21, 0.28, 0.21], "density": 500 },
+    { "type": "box_container", "min": [0, 0, 0], "max": [0.3, 0.4, 0.3] }
+  ]
+}"#,
+    )
+    .world;
+    let water = w.particles.len() as f64 * d * d * d;
+    run_until(&mut w, 1.2);
+    let h = ratio * side;
+    let level = (water + side * side * h) / area;
+    let bottom = bodies(&w).bodies[0].position.y as f64 - 0.5 * side;
+    println!(
+        "wcsph: immersed depth {:.4} m, Archimedes {h:.4} m",
+        level - bottom
+    );
+    assert!(
+        (level - bottom - h).abs() <= d,
+        "depth {:.4} m, expected {h:.4} m",
+        level - bottom
+    );
+}

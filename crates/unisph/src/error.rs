@@ -13,6 +13,15 @@ pub enum SimError {
         field: &'static str,
         value: String,
     },
+    /// A rigid body's state became non-finite or ran away.
+    #[error("simulation blew up at step {step}, t = {time:.6} s: rigid body {body} has {field} = {value}")]
+    BodyBlowUp {
+        step: u64,
+        time: f64,
+        body: String,
+        field: &'static str,
+        value: String,
+    },
     /// The stability limits asked for a step below the allowed minimum.
     #[error(
         "time step collapsed at step {step}, t = {time:.6} s: the stability limit asks for {dt:.3e} s, below the minimum {min:.3e} s ({reason})"

@@ -133,10 +133,15 @@ impl World {
                 profile: prof,
                 stats: &mut stats,
             };
-            let (boundary, gravity) = (&mut self.boundary, self.settings.gravity);
-            let couplings = &mut self.pipeline.couplings;
-            for c in couplings.iter_mut() {
-                c.advance(dt, gravity, boundary, &mut run);
+            let s = &self.settings;
+            let step = crate::pressure::coupling::Advance {
+                dt,
+                gravity: s.gravity,
+                kernel: s.kernel,
+                support: s.support_radius,
+            };
+            for c in self.pipeline.couplings.iter_mut() {
+                c.advance(&step, &mut self.boundary, &mut run);
             }
         }
         self.stats = stats;
@@ -288,6 +293,39 @@ impl World {
         Ok((dt, lim))
     }
 
+    /// Stop on a rigid body whose state is not finite or runs away, naming the body.
+    fn check_bodies(&self) -> Result<(), SimError> {
+        let Some(rigid) = self.stage::<crate::rigid::RigidBodies>() else {
+            return Ok(());
+        };
+        let max_speed = self.settings.max_speed;
+        let fmt = |v: Vec3| format!("({}, {}, {})", v.x, v.y, v.z);
+        for b in &rigid.bodies {
+            let bad = if !b.position.is_finite() {
+                Some(("position", fmt(b.position)))
+            } else if !b.velocity.is_finite() || !b.angular_velocity.is_finite() {
+                Some(("velocity", fmt(b.velocity)))
+            } else if b.velocity.length() > max_speed {
+                Some((
+                    "speed",
+                    format!("{} m/s (limit {max_speed} m/s)", b.velocity.length()),
+                ))
+            } else {
+                None
+            };
+            if let Some((field, value)) = bad {
+                return Err(SimError::BodyBlowUp {
+                    step: self.steps,
+                    time: self.time,
+                    body: b.name.clone(),
+                    field,
+                    value,
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Stop on the first non-finite or runaway value, naming the particle by its creation index.
     fn check_finite(&self) -> Result<(), SimError> {
         let p = &self.particles;
@@ -301,7 +339,9 @@ impl World {
                     || p.v[i].length() > max_speed
                     || !p.density[i].is_finite()
             });
-        let Some(i) = bad else { return Ok(()) };
+        let Some(i) = bad else {
+            return self.check_bodies();
+        };
         let fmt = |v: Vec3| format!("({}, {}, {})", v.x, v.y, v.z);
         let (field, value) = if !p.x[i].is_finite() {
             ("position", fmt(p.x[i]))

@@ -282,13 +282,32 @@ impl World {
                 "rigid bodies were already added".into(),
             ));
         }
-        let h = self.settings.support_radius;
+        for b in &bodies {
+            let inertia_ok = b.inertia.to_cols_array().iter().all(|x| x.is_finite())
+                && b.inertia.determinant() > 0.0;
+            if !(b.mass.is_finite() && b.mass > 0.0 && inertia_ok) {
+                return Err(SimError::InvalidSetup(format!(
+                    "rigid body {}: mass {} kg and inertia must be positive and finite",
+                    b.name, b.mass
+                )));
+            }
+            if b.samples.is_empty() || b.samples.len() != b.normals.len() {
+                return Err(SimError::InvalidSetup(format!(
+                    "rigid body {}: {} samples and {} normals (one normal per sample, at least one sample)",
+                    b.name,
+                    b.samples.len(),
+                    b.normals.len()
+                )));
+            }
+        }
+        let (h, d) = (self.settings.support_radius, self.spacing());
         let mut rigid =
-            crate::with_kernel!(self.settings.kernel, h, |k| RigidBodies::new(k, bodies));
+            crate::with_kernel!(self.settings.kernel, h, |k| RigidBodies::new(k, d, bodies));
         let first = self
             .boundary
             .add_moving(&rigid.sample_positions(), rigid.sample_volumes());
         rigid.set_first(first);
+        rigid.set_explicit(self.pipeline.pressure.kind() == PressureKind::Explicit);
         rigid.place_samples(&mut self.boundary);
         self.pipeline.couplings.push(Box::new(rigid));
         Ok(())

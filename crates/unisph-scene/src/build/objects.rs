@@ -76,6 +76,7 @@ pub(crate) fn sample_objects(
             Object::ElasticMesh(m) => elastic_mesh(&m, &path, how, &mut out)?,
             Object::RigidBox(b) => super::rigid::rigid_box(&b, &path, how, &mut out)?,
             Object::RigidSphere(b) => super::rigid::rigid_sphere(&b, &path, how, &mut out)?,
+            Object::RigidMesh(m) => super::rigid::rigid_mesh(&m, &path, how, &mut out)?,
         }
     }
     super::rigid::check_overlaps(&out, how.spacing)?;
@@ -304,7 +305,7 @@ fn material_index(
 }
 
 /// Read and parse the OBJ file of `path`.path, scaled and translated.
-fn load_mesh(
+pub(crate) fn load_mesh(
     dir: &Path,
     file: &str,
     scale: f64,

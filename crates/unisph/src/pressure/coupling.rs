@@ -45,6 +45,15 @@ pub struct FluidView<'a> {
     pub periodic: &'a Periodic,
 }
 
+/// What a coupled phase reads when the step ends.
+#[derive(Clone, Copy, Debug)]
+pub struct Advance {
+    pub dt: Real,
+    pub gravity: Vec3,
+    pub kernel: crate::kernel::KernelKind,
+    pub support: Real,
+}
+
 /// Which solve a phase is asked to take part in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Solve {
@@ -100,12 +109,5 @@ pub trait PressureCoupling: Stage {
 
     /// The step's velocities are final and the particles have moved by `dt`: move what the
     /// phase owns, its boundary samples included, and report its part of the step.
-    fn advance(
-        &mut self,
-        _dt: Real,
-        _gravity: Vec3,
-        _boundary: &mut BoundarySet,
-        _run: &mut StageRun,
-    ) {
-    }
+    fn advance(&mut self, _step: &Advance, _boundary: &mut BoundarySet, _run: &mut StageRun) {}
 }

@@ -12,6 +12,18 @@ use crate::report::SolveReport;
 use crate::stage::StepContext;
 use crate::{Real, Vec3};
 
+/// The coupled phases that have rows in the current solve (`on`, one flag per phase).
+fn active<'a>(
+    couplings: &'a mut Couplings,
+    on: &'a [bool],
+) -> impl Iterator<Item = &'a mut Box<dyn crate::pressure::PressureCoupling>> {
+    couplings
+        .iter_mut()
+        .zip(on)
+        .filter(|(_, &on)| on)
+        .map(|(c, _)| c)
+}
+
 /// Tolerance, iteration bounds and relaxation of one relaxed-Jacobi solve.
 #[derive(Clone, Copy, Debug)]
 pub struct JacobiSettings {
@@ -73,31 +85,16 @@ impl PressureSystem {
         let mut iterations = 0;
         loop {
             self.gradient(ff, fb, q);
-            {
-                let fluid = FluidView {
-                    x: &self.x,
-                    v: &self.accel,
-                    periodic: &self.periodic,
-                };
-                for (c, _) in couplings
-                    .iter_mut()
-                    .zip(&self.coupled)
-                    .filter(|(_, &on)| on)
-                {
-                    c.respond(&fluid, q, &mut self.boundary);
-                }
-            }
-            let mut error = self.sweep(ff, material, &counts, q, &mut next, js);
             let fluid = FluidView {
                 x: &self.x,
                 v: &self.accel,
                 periodic: &self.periodic,
             };
-            for (c, _) in couplings
-                .iter_mut()
-                .zip(&self.coupled)
-                .filter(|(_, &on)| on)
-            {
+            for c in active(couplings, &self.coupled) {
+                c.respond(&fluid, q, &mut self.boundary);
+            }
+            let mut error = self.sweep(ff, material, &counts, q, &mut next, js);
+            for c in active(couplings, &self.coupled) {
                 error = error.max(c.update(&fluid, &js));
             }
             let converged = error <= js.tolerance;
@@ -111,11 +108,7 @@ impl PressureSystem {
                 };
             }
             q.copy_from_slice(&next);
-            for (c, _) in couplings
-                .iter_mut()
-                .zip(&self.coupled)
-                .filter(|(_, &on)| on)
-            {
+            for c in active(couplings, &self.coupled) {
                 c.accept(&mut self.boundary);
             }
             iterations += 1;

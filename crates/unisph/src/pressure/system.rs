@@ -198,15 +198,17 @@ impl PressureSystem {
         bp.pair.clear();
         bp.q.clear();
         bp.q.resize(b.len(), 0.0);
-        bp.v.clear();
-        bp.v.resize(b.len(), Vec3::ZERO);
         bp.active = false;
         bp.moving = false;
         if couplings.is_empty() {
             return;
         }
-        bp.offsets.clone_from(&fb.offsets);
-        bp.indices.clone_from(&fb.indices);
+        if b.has_moving() {
+            bp.v.clear();
+            bp.v.resize(b.len(), Vec3::ZERO);
+            bp.offsets.clone_from(&fb.offsets);
+            bp.indices.clone_from(&fb.indices);
+        }
         let (x, h) = (&p.x, k.support());
         let grad_of = |i: usize, bj: usize| {
             let r = per.delta(x[i], b.x[bj]).length();

@@ -97,6 +97,10 @@ impl Wcsph {
             .zip(rho.par_iter())
             .map(|(&p, &r)| p / (r * r))
             .collect();
+        let wall_term = |bj: usize, i: usize, pi: Real| {
+            let xib = per.delta(x[i], b.x[bj]);
+            wall_pair(k, xib, gravity, b.volume[bj], pr[i], rho[i], rho0[i], pi)
+        };
         p.a.par_iter_mut()
             .with_min_len(CHUNK)
             .enumerate()
@@ -108,15 +112,56 @@ impl Wcsph {
                     acc -= k.grad(per.delta(x[i], x[j])) * (m[j] * (pi + ratio[j]));
                 }
                 for &bj in fb.of(i) {
-                    let bj = bj as usize;
-                    let xib = per.delta(x[i], b.x[bj]);
-                    let p_b = (pr[i] - rho[i] * gravity.dot(xib)).max(0.0);
-                    let pb = rho0[i] * (pi + p_b / (rho0[i] * rho0[i]));
-                    acc -= k.grad(xib) * (b.volume[bj] * pb);
+                    acc -= wall_term(bj as usize, i, pi);
                 }
                 *a += acc;
             });
     }
+
+    /// The force of the fluid's pressure on each moving boundary sample (the reaction of the
+    /// wall terms above, m_i Σ ρ₀ V_b (p_i/ρ_i² + p_b/ρ₀²) ∇W_ib), for the coupled phases that take
+    /// it (rigid bodies under WCSPH: explicit coupling). Summed in particle order: deterministic.
+    fn moving_sample_forces<K: Kernel>(
+        &self,
+        k: &K,
+        ctx: &StepContext,
+        p: &Particles,
+    ) -> Vec<crate::Vec3> {
+        let (fb, b) = (ctx.boundary_neighbors, ctx.boundary);
+        let mut out = vec![crate::Vec3::ZERO; b.len()];
+        let start = b.moving_start() as u32;
+        for i in 0..p.len() {
+            let pi = p.pressure[i] / (p.density[i] * p.density[i]);
+            for &bj in fb.of(i).iter().filter(|&&bj| bj >= start) {
+                let bj = bj as usize;
+                let xib = ctx.periodic.delta(p.x[i], b.x[bj]);
+                let (pr, rho, rho0) = (p.pressure[i], p.density[i], p.rest_density[i]);
+                let f = wall_pair(k, xib, ctx.gravity, b.volume[bj], pr, rho, rho0, pi);
+                out[bj] += f * p.mass[i];
+            }
+        }
+        out
+    }
+}
+
+/// ρ₀ V_b (p_i/ρ_i² + p_b/ρ₀²) ∇W_ib of particle i and a boundary sample of volume `vb` at
+/// x_ib = `xib`, with Akinci's mirrored p_b = p_i plus the hydrostatic difference (see
+/// `Wcsph::accelerate`); `pi` = p_i/ρ_i².
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn wall_pair<K: Kernel>(
+    k: &K,
+    xib: crate::Vec3,
+    gravity: crate::Vec3,
+    vb: Real,
+    pr: Real,
+    rho: Real,
+    rho0: Real,
+    pi: Real,
+) -> crate::Vec3 {
+    let p_b = (pr - rho * gravity.dot(xib)).max(0.0);
+    let pb = rho0 * (pi + p_b / (rho0 * rho0));
+    k.grad(xib) * (vb * pb)
 }
 
 impl Stage for Wcsph {
@@ -155,13 +200,21 @@ impl PressureSolver for Wcsph {
         &mut self,
         ctx: &StepContext,
         p: &mut Particles,
-        _couplings: &mut Couplings,
+        couplings: &mut Couplings,
         run: &mut StageRun,
     ) {
         run.profile.time("pressure/state equation and force", || {
             self.update_pressure(p);
             crate::with_kernel!(ctx.kernel, ctx.support, |k| self.accelerate(k, ctx, p));
         });
+        if couplings.iter().any(|c| c.takes_forces()) && ctx.boundary.has_moving() {
+            let forces = crate::with_kernel!(ctx.kernel, ctx.support, |k| {
+                self.moving_sample_forces(k, ctx, p)
+            });
+            for c in couplings.iter_mut().filter(|c| c.takes_forces()) {
+                c.receive(&forces, ctx.boundary_neighbors);
+            }
+        }
         run.profile
             .time("integrate", || advance_velocity(p, ctx.dt));
     }

@@ -246,9 +246,12 @@ impl Contacts {
             .map(|r| {
                 let rate = this.rate(r, first, v);
                 let room = 1.0 + TOUCHING - this.density[r];
+                // Room left before touching may be closed in one step; an overlap is removed at
+                // the rate α.
+                let room = room.max(0.0) + POSITION_CORRECTION * room.min(0.0);
                 match solve {
-                    Solve::Density => POSITION_CORRECTION * room - dt * rate,
-                    Solve::Divergence => (room / last_dt).max(0.0) - rate.max(0.0),
+                    Solve::Density => room - dt * rate,
+                    Solve::Divergence => room.max(0.0) / last_dt - rate.max(0.0),
                 }
             })
             .collect();
@@ -405,7 +408,18 @@ impl Contacts {
                         return Vec3::ZERO;
                     }
                     let t = slide / speed;
-                    let k = mobility(&motion[b], lever[s], t);
+                    // The other body brakes the same sliding from its side: the cap counts both
+                    // mobilities, or the two would each stop it and reverse it (a stack of five
+                    // boxes then shook at 1 cm/s).
+                    let mut other = 0.0;
+                    for (&kb, &w) in self.other[a..e].iter().zip(&self.weight[a..e]) {
+                        let kb = kb as usize;
+                        if kb >= first {
+                            let j = kb - first;
+                            other += w * mobility(&motion[body_of[j] as usize], lever[j], t);
+                        }
+                    }
+                    let k = mobility(&motion[b], lever[s], t) + other / wsum;
                     let cap = if k > 0.0 {
                         speed / (self.per_body[b] as Real * k)
                     } else {

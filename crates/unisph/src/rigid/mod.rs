@@ -40,7 +40,8 @@ use rayon::prelude::*;
 
 use crate::boundary::BoundarySet;
 use crate::kernel::Kernel;
-use crate::pressure::coupling::{CouplingBuild, FluidView, PressureCoupling, Solve};
+use crate::kernel::KernelKind;
+use crate::pressure::coupling::{Advance, CouplingBuild, FluidView, PressureCoupling, Solve};
 use crate::pressure::jacobi::JacobiSettings;
 use crate::pressure::system::BoundaryPressure;
 use crate::report::{CountSpec, ErrorKind, ReportSpec, SolveReport};
@@ -70,6 +71,8 @@ pub const RIGID_CONTACTS: CountSpec = CountSpec {
 pub const CONTACT_TOLERANCE: Real = 1e-3;
 /// Relaxation of a contact row before the division by the body's contact samples.
 const CONTACT_OMEGA: Real = 0.5;
+/// Most contact iterations when the bodies are solved alone (under WCSPH).
+const ALONE_MAX_ITERATIONS: u32 = 100;
 
 /// A rigid body as a scene describes it, in world coordinates at the start.
 #[derive(Clone, Debug)]
@@ -79,10 +82,13 @@ pub struct RigidBody {
     /// Surface samples (m), one layer at spacing ≈ d, and their outward unit normals.
     pub samples: Vec<Vec3>,
     pub normals: Vec<Vec3>,
-    /// Mass (kg), centre of mass (m) and inertia tensor about it (kg m²), from the solid volume.
+    /// Mass (kg), centre of mass (m) and inertia tensor about it (kg m², world axes at the
+    /// start), from the solid volume.
     pub mass: Real,
     pub center: Vec3,
     pub inertia: Mat3,
+    /// Orientation at the start, from the body's own frame (the CSV and Python report it).
+    pub orientation: Quat,
     /// Initial velocity of the centre (m/s) and angular velocity (rad/s).
     pub velocity: Vec3,
     pub angular_velocity: Vec3,
@@ -97,7 +103,7 @@ pub struct RigidBody {
 pub struct Body {
     pub name: String,
     pub mass: Real,
-    /// Inertia about the centre of mass in the body frame (the world frame at the start).
+    /// Inertia about the centre of mass in the body's own frame.
     pub inertia: Mat3,
     inv_inertia: Mat3,
     /// Centre of mass (m), orientation, velocity (m/s), angular velocity (rad/s, world frame).
@@ -145,6 +151,30 @@ impl Body {
     }
 }
 
+/// The factor on Akinci's volumes 1/Σ_k W_bk that makes one layer of samples at spacing `d` read,
+/// from a particle a spacing away, what the lattice of a wall that continues the fluid reads
+/// (`boundary::akinci2012::lattice_volume`): Σ_b V_b W over a plane of Akinci samples is 0.214 at
+/// d under the cubic spline at h = 2d, over the lattice's layers 0.150, so the factor is 0.70.
+/// Without it the fluid rested about a quarter spacing further from a body than from a wall: a
+/// sunken sphere of radius 4d raised a pool by 1.20× its volume, and floating boxes rode
+/// 0.15–0.35 d high.
+pub fn layer_correction<K: Kernel>(k: &K, d: Real) -> Real {
+    let reach = (k.support() / d).ceil() as i32 + 1;
+    let at = |i: i32, l: i32, j: i32| k.value(Vec3::new(i as Real, l as Real, j as Real) * d);
+    let (mut own, mut plane, mut lattice) = (0.0, 0.0, 0.0);
+    for i in -reach..=reach {
+        for j in -reach..=reach {
+            own += at(i, 0, j);
+            plane += at(i, 1, j);
+            for l in 1..=reach {
+                lattice += at(i, l, j);
+            }
+        }
+    }
+    let lattice = lattice * crate::boundary::akinci2012::lattice_volume(k, d);
+    lattice / (plane / own)
+}
+
 /// Per-body quantities of a step.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Motion {
@@ -190,16 +220,23 @@ pub struct RigidBodies {
     gravity: Vec3,
     /// The last density solve's Δt (s), for the divergence solve's tolerance.
     last_dt: Real,
+    /// Coupled explicitly (WCSPH): the fluid's pressure force per sample of the step (N).
+    explicit: bool,
+    fluid_force: Vec<Vec3>,
 }
 
 impl RigidBodies {
-    /// The bodies `bodies`, their samples' Akinci volumes from their own samples under `k`.
-    pub fn new<K: Kernel>(k: &K, bodies: Vec<RigidBody>) -> Self {
+    /// The bodies `bodies`, sampled at spacing ≈ `d`; their samples' volumes are Akinci's from
+    /// their own samples under `k`, scaled by [`layer_correction`].
+    pub fn new<K: Kernel>(k: &K, d: Real, bodies: Vec<RigidBody>) -> Self {
         let mut out = Self::default();
+        let correction = layer_correction(k, d);
         for b in bodies {
             let start = out.local.len();
             let grid = crate::neighbors::CellGrid::build(&b.samples, k.support());
             let nbrs = grid.neighbors(&b.samples, k.support(), true);
+            let turn = b.orientation.normalize();
+            let back = turn.inverse();
             for (s, (&x, &n)) in b.samples.iter().zip(&b.normals).enumerate() {
                 let sum: Real = k.w_zero()
                     + nbrs
@@ -207,23 +244,26 @@ impl RigidBodies {
                         .iter()
                         .map(|&j| k.value(x - b.samples[j as usize]))
                         .sum::<Real>();
-                out.volume.push(1.0 / sum);
-                out.local.push(x - b.center);
-                out.local_normal.push(n);
+                out.volume.push(correction / sum);
+                out.local.push(back * (x - b.center));
+                out.local_normal.push(back * n);
                 out.body_of.push(out.bodies.len() as u32);
             }
+            // The inertia in the body's frame: Rᵀ I R.
+            let r = Mat3::from_quat(turn);
+            let inertia = r.transpose() * b.inertia * r;
             let inv_inertia = if b.kinematic {
                 Mat3::ZERO
             } else {
-                b.inertia.inverse()
+                inertia.inverse()
             };
             out.bodies.push(Body {
                 name: b.name,
                 mass: b.mass,
-                inertia: b.inertia,
+                inertia,
                 inv_inertia,
                 position: b.center,
-                orientation: Quat::IDENTITY,
+                orientation: turn,
                 velocity: b.velocity,
                 angular_velocity: b.angular_velocity,
                 friction: b.friction,
@@ -241,6 +281,11 @@ impl RigidBodies {
 
     pub fn sample_volumes(&self) -> &[Real] {
         &self.volume
+    }
+
+    /// Couple explicitly: take the fluid's pressure forces (an explicit pressure solver).
+    pub fn set_explicit(&mut self, explicit: bool) {
+        self.explicit = explicit;
     }
 
     /// Where the samples start in the boundary set.
@@ -283,6 +328,35 @@ impl RigidBodies {
         for s in 0..self.local.len() {
             boundary.set_moving(self.first + s, self.position_of(s), self.velocity_of(s));
         }
+    }
+
+    /// Script kinematic body `index`: its velocity (m/s) and angular velocity (rad/s) from now
+    /// on. A dynamic body's velocity comes from the solve and is refused, as is an index past the
+    /// last body.
+    pub fn set_kinematic_velocity(
+        &mut self,
+        index: usize,
+        velocity: Vec3,
+        angular_velocity: Vec3,
+    ) -> Result<(), String> {
+        let n = self.bodies.len();
+        let Some(b) = self.bodies.get_mut(index) else {
+            return Err(format!(
+                "body {index} does not exist (there are {n} bodies)"
+            ));
+        };
+        if !b.kinematic {
+            return Err(format!(
+                "body {index} ({}) is dynamic: its velocity comes from the solve; give it \"kinematic\": true to script it",
+                b.name
+            ));
+        }
+        if !(velocity.is_finite() && angular_velocity.is_finite()) {
+            return Err(format!("body {index}: velocities must be finite"));
+        }
+        b.velocity = velocity;
+        b.angular_velocity = angular_velocity;
+        Ok(())
     }
 
     /// Total linear momentum Σ M v (kg m/s) of the dynamic bodies.
@@ -376,6 +450,132 @@ impl RigidBodies {
     }
 }
 
+impl RigidBodies {
+    /// This step's geometry: lever arms, positions, mobilities and contact rows.
+    fn prepare(
+        &mut self,
+        kernel: KernelKind,
+        support: Real,
+        gravity: Vec3,
+        boundary: &BoundarySet,
+    ) {
+        let n = self.local.len();
+        self.gravity = gravity;
+        self.lever.clear();
+        self.x.clear();
+        for s in 0..n {
+            let body = &self.bodies[self.body_of[s] as usize];
+            self.lever.push(body.orientation * self.local[s]);
+            self.x.push(boundary.x[self.first + s]);
+        }
+        self.motion.clear();
+        self.motion.extend(self.bodies.iter().map(|body| Motion {
+            inv_mass: body.inv_mass(),
+            inv_inertia: body.inv_inertia_world(),
+            ..Motion::default()
+        }));
+        crate::with_kernel!(kernel, support, |k| {
+            self.contacts.build(
+                k,
+                boundary,
+                self.first,
+                &self.x,
+                &self.lever,
+                &self.volume,
+                &self.body_of,
+                &self.bodies,
+                &self.motion,
+            )
+        });
+        self.solved = false;
+        self.report = None;
+    }
+
+    /// Under an explicit pressure solver (WCSPH): the bodies take the fluid's pressure force of
+    /// the step (`receive`) with gravity, then their contacts are solved alone, with the same rows
+    /// and relaxation as inside the implicit solves.
+    fn solve_alone(&mut self, dt: Real, boundary_len: usize) {
+        let mut v = vec![Vec3::ZERO; boundary_len];
+        let first = self.first;
+        let (mut force, mut torque) = (
+            vec![Vec3::ZERO; self.bodies.len()],
+            vec![Vec3::ZERO; self.bodies.len()],
+        );
+        for (s, f) in self.fluid_force.iter().enumerate() {
+            let b = self.body_of[s] as usize;
+            force[b] += *f;
+            torque[b] += self.lever[s].cross(*f);
+        }
+        for (i, (b, m)) in self.bodies.iter().zip(self.motion.iter_mut()).enumerate() {
+            m.v = b.velocity;
+            m.w = b.angular_velocity;
+            if !b.kinematic {
+                m.v += (self.gravity + force[i] / b.mass) * dt;
+                let iw = b.inertia_world() * b.angular_velocity;
+                m.w += m.inv_inertia * (torque[i] - b.angular_velocity.cross(iw)) * dt;
+            }
+        }
+        for s in 0..self.local.len() {
+            let m = &self.motion[self.body_of[s] as usize];
+            v[first + s] = m.v + m.w.cross(self.lever[s]);
+        }
+        self.solve = Some(Solve::Density);
+        self.contacts
+            .begin(Solve::Density, dt, self.last_dt.max(1e-6), 0.5, first, &v);
+        let mut iterations = 0;
+        loop {
+            let mut impulse = vec![Vec3::ZERO; self.local.len()];
+            self.contacts.add_impulses(&mut impulse);
+            self.displace(&impulse, &mut v);
+            self.contacts.relax(&v, first, &self.body_of);
+            let done = self.contacts.error() <= CONTACT_TOLERANCE && iterations >= 1;
+            if done || iterations >= ALONE_MAX_ITERATIONS {
+                break;
+            }
+            self.contacts.accept();
+            iterations += 1;
+        }
+        self.finish(dt, iterations);
+    }
+
+    /// The bodies take the velocities of the last iterate; after the density solve, friction.
+    fn finish(&mut self, dt: Real, iterations: u32) {
+        let solve = self.solve.take();
+        // Displacements are Δt Δv in the density solve (q = p Δt²), Δv in the divergence solve.
+        let scale = if solve == Some(Solve::Density) {
+            1.0 / dt
+        } else {
+            1.0
+        };
+        for (b, m) in self.bodies.iter_mut().zip(&self.motion) {
+            if b.kinematic {
+                continue;
+            }
+            b.velocity = m.v + m.du * scale;
+            b.angular_velocity = m.w + m.dw * scale;
+        }
+        self.contacts.end(solve == Some(Solve::Density), dt);
+        if solve == Some(Solve::Density) {
+            self.contacts.friction(
+                dt,
+                self.first,
+                &self.lever,
+                &mut self.bodies,
+                &self.motion,
+                &self.body_of,
+            );
+            self.solved = true;
+            self.last_dt = dt;
+            let error = self.contacts.error();
+            self.report = Some(SolveReport {
+                iterations,
+                error,
+                converged: error <= CONTACT_TOLERANCE,
+            });
+        }
+    }
+}
+
 impl Stage for RigidBodies {
     fn name(&self) -> &'static str {
         "rigid bodies"
@@ -411,37 +611,8 @@ impl Stage for RigidBodies {
 
 impl PressureCoupling for RigidBodies {
     fn build(&mut self, b: &CouplingBuild) {
-        let n = self.local.len();
-        self.gravity = b.ctx.gravity;
-        self.lever.clear();
-        self.x.clear();
-        for s in 0..n {
-            let body = &self.bodies[self.body_of[s] as usize];
-            self.lever.push(body.orientation * self.local[s]);
-            self.x.push(b.ctx.boundary.x[self.first + s]);
-        }
-        self.motion.clear();
-        self.motion.extend(self.bodies.iter().map(|body| Motion {
-            inv_mass: body.inv_mass(),
-            inv_inertia: body.inv_inertia_world(),
-            ..Motion::default()
-        }));
+        self.prepare(b.ctx.kernel, b.ctx.support, b.ctx.gravity, b.ctx.boundary);
         self.transpose_fluid(b);
-        crate::with_kernel!(b.ctx.kernel, b.ctx.support, |k| {
-            self.contacts.build(
-                k,
-                b.ctx.boundary,
-                self.first,
-                &self.x,
-                &self.lever,
-                &self.volume,
-                &self.body_of,
-                &self.bodies,
-                &self.motion,
-            )
-        });
-        self.solved = false;
-        self.report = None;
     }
 
     /// The bodies' velocities at the start of the solve (with gravity over Δt in the density
@@ -508,50 +679,32 @@ impl PressureCoupling for RigidBodies {
         self.contacts.accept();
     }
 
-    /// The bodies take the velocities of the last iterate; after the density solve, friction.
     fn end(&mut self, dt: Real, iterations: u32, _samples: &mut BoundaryPressure) {
-        let solve = self.solve.take();
-        // Displacements are Δt Δv in the density solve (q = p Δt²), Δv in the divergence solve.
-        let scale = if solve == Some(Solve::Density) {
-            1.0 / dt
-        } else {
-            1.0
-        };
-        for (b, m) in self.bodies.iter_mut().zip(&self.motion) {
-            if b.kinematic {
-                continue;
-            }
-            b.velocity = m.v + m.du * scale;
-            b.angular_velocity = m.w + m.dw * scale;
-        }
-        self.contacts.end(solve == Some(Solve::Density), dt);
-        if solve == Some(Solve::Density) {
-            self.contacts.friction(
-                dt,
-                self.first,
-                &self.lever,
-                &mut self.bodies,
-                &self.motion,
-                &self.body_of,
-            );
-            self.solved = true;
-            self.last_dt = dt;
-            let error = self.contacts.error();
-            self.report = Some(SolveReport {
-                iterations,
-                error,
-                converged: error <= CONTACT_TOLERANCE,
-            });
-        }
+        self.finish(dt, iterations);
     }
 
-    fn advance(&mut self, dt: Real, gravity: Vec3, boundary: &mut BoundarySet, run: &mut StageRun) {
+    /// Under an explicit pressure solver the bodies take the fluid's pressure force on their
+    /// samples.
+    fn takes_forces(&self) -> bool {
+        self.explicit
+    }
+
+    fn receive(&mut self, forces: &[Vec3], _: &crate::neighbors::NeighborList) {
+        let n = self.local.len();
+        self.fluid_force.clear();
+        self.fluid_force
+            .extend_from_slice(&forces[self.first..self.first + n]);
+    }
+
+    fn advance(&mut self, step: &Advance, boundary: &mut BoundarySet, run: &mut StageRun) {
         if !self.solved {
-            // No implicit solve moved the bodies (an explicit pressure solver): they fall.
-            for b in self.bodies.iter_mut().filter(|b| !b.kinematic) {
-                b.velocity += gravity * dt;
-            }
+            // No implicit solve moved the bodies (an explicit pressure solver).
+            self.prepare(step.kernel, step.support, step.gravity, boundary);
+            self.fluid_force.resize(self.local.len(), Vec3::ZERO);
+            self.solve_alone(step.dt, boundary.len());
+            self.fluid_force.iter_mut().for_each(|f| *f = Vec3::ZERO);
         }
+        let dt = step.dt;
         for b in self.bodies.iter_mut() {
             b.position += b.velocity * dt;
             let w = b.angular_velocity * (0.5 * dt);
@@ -564,5 +717,7 @@ impl PressureCoupling for RigidBodies {
         }
         run.stats
             .count(&RIGID_CONTACTS, self.contacts.rows() as u32);
+        // The next step's solves (if any) set it again.
+        self.solved = false;
     }
 }
