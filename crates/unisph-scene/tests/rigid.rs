@@ -25,10 +25,15 @@ fn bodies(w: &World) -> &RigidBodies {
 /// (V_water + A_box h)/A_pool. Checked from 1.5 s on (its heave decays from ±5 cm within the first
 /// second); returns the bottom's heights over [0.2, 0.7] s and [2.0, 2.5] s.
 fn floats_at_archimedes_depth(ratio: f64) -> (Vec<f64>, Vec<f64>) {
+    floats_under(ratio, "dfsph")
+}
+
+/// As `floats_at_archimedes_depth`, under pressure solver `method`.
+fn floats_under(ratio: f64, method: &str) -> (Vec<f64>, Vec<f64>) {
     let (d, side, area) = (0.02, 0.16, 0.4 * 0.4);
     let mut b = common::scene(&format!(
         r#"{{
-  "simulation": {{ "particle_radius": 0.01, "end_time": 3, "pressure": {{ "method": "dfsph" }} }},
+  "simulation": {{ "particle_radius": 0.01, "end_time": 3, "pressure": {{ "method": "{method}" }} }},
   "materials": {{ "water": {{ "density": 1000, "viscosity": {{ "method": "standard", "dynamic_viscosity": 1 }} }} }},
   "objects": [
     {{ "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.4, 0.2, 0.4] }},
@@ -54,7 +59,7 @@ fn floats_at_archimedes_depth(ratio: f64) -> (Vec<f64>, Vec<f64>) {
         }
         if t >= 1.5 {
             let depth = level - bottom;
-            println!("ratio {ratio}: t {t:.2} s immersed depth {depth:.4} m, Archimedes {h:.4} m");
+            println!("{method} ratio {ratio}: t {t:.2} s immersed depth {depth:.4} m, Archimedes {h:.4} m");
             // METHODS.md §11 / issue: within 3 % of (ρ_b/ρ_f) H_b or one particle diameter,
             // whichever is larger (here the diameter, 2 cm).
             assert!(
@@ -101,6 +106,13 @@ fn a_box_of_density_ratio_0_5_floats_at_its_archimedes_depth() {
 #[test]
 fn a_box_of_density_ratio_0_7_floats_at_its_archimedes_depth() {
     heave_decays(0.7);
+}
+
+// IISPH takes the bodies into its density solve the same way.
+#[test]
+fn a_box_floats_at_its_archimedes_depth_under_iisph() {
+    let (early, late) = floats_under(0.5, "iisph");
+    assert!(spread(&late) < 0.25 * spread(&early), "heave {} early, {} late", spread(&early), spread(&late));
 }
 
 // The light end of the density-ratio range (METHODS.md §11): ratio 0.1 stays stable at the
