@@ -160,10 +160,10 @@ def main():
     base.runSimulation()
     wall = time.perf_counter() - t1
     sim_time = tm.getTime()
-    nb = sum(sim.getBoundaryModel(i).numberOfParticles() for i in range(sim.numberOfBoundaryModels()))
+    nb = sim.numberOfBoundaryModels()  # volume maps: one per body, no boundary particles
     base.cleanup()
     steps = st["steps"]
-    print("splash: %d fluid particles, %d boundary samples; %.4f s simulated in %d steps" % (n, nb, sim_time, steps))
+    print("splash: %d fluid particles, %d volume-map boundaries; %.4f s simulated in %d steps" % (n, nb, sim_time, steps))
     print("splash: wall %.3f s, %.3f ms per step, %.3f s per simulated second; density %.2f, divergence %.2f iterations per step" % (
         wall, 1e3 * wall / steps, wall / sim_time, st["it"] / steps, st["itv"] / steps))
 

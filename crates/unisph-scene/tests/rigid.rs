@@ -112,7 +112,12 @@ fn a_box_of_density_ratio_0_7_floats_at_its_archimedes_depth() {
 #[test]
 fn a_box_floats_at_its_archimedes_depth_under_iisph() {
     let (early, late) = floats_under(0.5, "iisph");
-    assert!(spread(&late) < 0.25 * spread(&early), "heave {} early, {} late", spread(&early), spread(&late));
+    assert!(
+        spread(&late) < 0.25 * spread(&early),
+        "heave {} early, {} late",
+        spread(&early),
+        spread(&late)
+    );
 }
 
 // The light end of the density-ratio range (METHODS.md §11): ratio 0.1 stays stable at the
