@@ -422,11 +422,12 @@ fn a_sunken_sphere_raises_the_water_by_its_volume() {
     );
 }
 
-// Two-way coupling with a solid: a Peer 2018 elastic cube dropped onto a rigid block bounces
-// off it, and no elastic particle comes closer than half a spacing to a block sample.
+// Two-way coupling with a solid: a Peer 2018 elastic ball (radius 5 cm) dropped onto a rigid
+// block bounces off it, and no elastic particle comes closer than half a spacing to a block
+// sample.
 #[test]
-fn an_elastic_cube_bounces_off_a_rigid_block_without_interpenetration() {
-    let mut w = common::scene(
+fn an_elastic_ball_bounces_off_a_rigid_block_without_interpenetration() {
+    let mut w = common::scene_with_meshes(
         r#"{
   "simulation": { "particle_radius": 0.01, "end_time": 1, "pressure": { "method": "dfsph" } },
   "materials": { "rubber": { "density": 1000,
@@ -434,7 +435,8 @@ fn an_elastic_cube_bounces_off_a_rigid_block_without_interpenetration() {
   "objects": [
     { "type": "wall_block", "min": [-0.2, -0.06, -0.2], "max": [0.4, 0, 0.4] },
     { "type": "rigid_box", "min": [0, 0, 0], "max": [0.2, 0.1, 0.2], "density": 2000 },
-    { "type": "elastic_block", "material": "rubber", "min": [0.06, 0.2, 0.06], "max": [0.14, 0.28, 0.14] }
+    { "type": "elastic_mesh", "material": "rubber", "path": "meshes/sphere.obj", "scale": 0.05,
+      "translation": [0.1, 0.24, 0.1] }
   ]
 }"#,
     )

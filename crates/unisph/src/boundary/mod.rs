@@ -42,8 +42,25 @@ impl BoundaryModel for BoundarySet {
             return;
         }
         self.moving_grid.rebuild(&self.x[start..], support);
-        let moving = self.moving_grid.neighbors(x, support, false);
-        merge_lists(neighbors, &moving, start as u32);
+        // Only the particles within h of the moving samples' bounding box can have any.
+        let (mut lo, mut hi) = (Vec3::splat(Real::MAX), Vec3::splat(Real::MIN));
+        for &p in &self.x[start..] {
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        let (lo, hi) = (lo - Vec3::splat(support), hi + Vec3::splat(support));
+        let near: Vec<u32> = (0..x.len() as u32)
+            .filter(|&i| {
+                let p = x[i as usize];
+                p.cmpge(lo).all() && p.cmple(hi).all()
+            })
+            .collect();
+        if near.is_empty() {
+            return;
+        }
+        let queries: Vec<Vec3> = near.iter().map(|&i| x[i as usize]).collect();
+        let moving = self.moving_grid.neighbors(&queries, support, false);
+        merge_lists(neighbors, &near, &moving, start as u32);
     }
 
     fn samples(&self) -> &BoundarySet {
@@ -51,9 +68,9 @@ impl BoundaryModel for BoundarySet {
     }
 }
 
-/// Append to each row of `into` the row of `extra`, its indices shifted by `shift` (sequential:
-/// the order is fixed).
-pub(crate) fn merge_lists(into: &mut NeighborList, extra: &NeighborList, shift: u32) {
+/// Append to row `rows[k]` of `into` row k of `extra`, its indices shifted by `shift`
+/// (`rows` ascending; sequential: the order is fixed).
+pub(crate) fn merge_lists(into: &mut NeighborList, rows: &[u32], extra: &NeighborList, shift: u32) {
     if extra.indices.is_empty() {
         return;
     }
@@ -61,9 +78,13 @@ pub(crate) fn merge_lists(into: &mut NeighborList, extra: &NeighborList, shift: 
     let mut offsets = Vec::with_capacity(n + 1);
     let mut indices = Vec::with_capacity(into.indices.len() + extra.indices.len());
     offsets.push(0u32);
+    let mut k = 0;
     for i in 0..n {
         indices.extend_from_slice(into.of(i));
-        indices.extend(extra.of(i).iter().map(|&j| j + shift));
+        if rows.get(k) == Some(&(i as u32)) {
+            indices.extend(extra.of(k).iter().map(|&j| j + shift));
+            k += 1;
+        }
         offsets.push(indices.len() as u32);
     }
     into.offsets = offsets;
