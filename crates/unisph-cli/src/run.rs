@@ -150,34 +150,18 @@ impl Writer {
     fn write(&mut self, index: u64, world: &unisph::World) -> std::io::Result<()> {
         let frame = Frame::from_world(world, &self.attributes)
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
-        for f in self.formats.clone() {
-            let rel = format!("{}/{}_{index:06}.{}", Self::sub(f), self.name, Self::sub(f));
-            let path = self.dir.join(&rel);
-            match f {
-                Format::Vtu => {
-                    unisph_io::write_vtu(&path, &frame)?;
-                    if let Some(pvd) = &mut self.pvd {
-                        pvd.push(world.time, &rel)?;
-                    }
-                }
-                Format::Ply => unisph_io::write_ply(&path, &frame)?,
-            }
-        }
+        let (dir, formats) = (&self.dir, &self.formats);
+        write_series(dir, formats, &self.name, index, &frame, self.pvd.as_mut())?;
         if let Some(samples) = Frame::bodies(world) {
-            for f in self.formats.clone() {
-                let ext = Self::sub(f);
-                let rel = format!("{ext}/{}_bodies_{index:06}.{ext}", self.name);
-                let path = self.dir.join(&rel);
-                match f {
-                    Format::Vtu => {
-                        unisph_io::write_vtu(&path, &samples)?;
-                        if let Some(pvd) = &mut self.bodies_pvd {
-                            pvd.push(world.time, &rel)?;
-                        }
-                    }
-                    Format::Ply => unisph_io::write_ply(&path, &samples)?,
-                }
-            }
+            let stem = format!("{}_bodies", self.name);
+            write_series(
+                dir,
+                formats,
+                &stem,
+                index,
+                &samples,
+                self.bodies_pvd.as_mut(),
+            )?;
         }
         if let Some(csv) = &mut self.bodies_csv {
             use std::io::Write;
@@ -186,6 +170,33 @@ impl Writer {
         }
         Ok(())
     }
+}
+
+/// Frame `index` of the series `stem` in every format, `<fmt>/<stem>_<index>.<fmt>`, listed in
+/// `pvd` (the VTU series).
+fn write_series(
+    dir: &Path,
+    formats: &[Format],
+    stem: &str,
+    index: u64,
+    frame: &Frame,
+    mut pvd: Option<&mut PvdSeries>,
+) -> std::io::Result<()> {
+    for &f in formats {
+        let ext = Writer::sub(f);
+        let rel = format!("{ext}/{stem}_{index:06}.{ext}");
+        let path = dir.join(&rel);
+        match f {
+            Format::Vtu => {
+                unisph_io::write_vtu(&path, frame)?;
+                if let Some(pvd) = pvd.as_deref_mut() {
+                    pvd.push(frame.time, &rel)?;
+                }
+            }
+            Format::Ply => unisph_io::write_ply(&path, frame)?,
+        }
+    }
+    Ok(())
 }
 
 /// Peak resident memory of this process (bytes), where the OS tells.
