@@ -3,8 +3,9 @@
 //!
 //! A body is a mass, an inertia tensor about its centre of mass (both from its solid volume, not
 //! from its samples), a pose (centre and unit quaternion) and a velocity, and one layer of
-//! surface samples with Akinci volumes counted over its own samples (`boundary::akinci2012`). The
-//! samples are moving boundary samples of the world: the fluid sees them as walls that move.
+//! surface samples with Akinci volumes counted over its own samples (`boundary::akinci2012`),
+//! scaled so that the layer reads like a lattice wall ([`layer_correction`]). The samples are
+//! moving boundary samples of the world: the fluid sees them as walls that move.
 //!
 //! The bodies are the second phase coupled into the pressure iteration (`pressure::coupling`).
 //! Their velocities are unknowns of the same iteration as the fluid's pressures:
@@ -12,8 +13,9 @@
 //!   fluid's pressure force on it); the impulses sum to a linear and an angular velocity change
 //!   of each body (Newton–Euler), and the fluid's next residual sees the samples moving with them;
 //! - bodies in contact with each other or with walls carry one more unknown per contact sample,
-//!   the pressure of Gissler's rigid–rigid density constraint ρ̃_r = 1 + Σ_k V_k W_rk ≤ 1 over the
-//!   samples k of other bodies and of the walls; its impulses are the transpose of the
+//!   the pressure of Gissler's rigid–rigid density constraint on ρ̃_r = 1 + Σ_k V_k W_rk over the
+//!   samples k of other bodies and of the walls (at most its value where surfaces touch, see
+//!   `contact.rs`, where the PR asks ρ̃_r ≤ 1); its impulses are the transpose of the
 //!   constraint's gradient, so contact and fluid push conserve momentum and cannot pump energy.
 //!   Each contact row is relaxed by ω/n_c (n_c the body's contact samples: they all move the same
 //!   body) and clamped at zero;
