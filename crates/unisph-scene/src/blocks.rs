@@ -63,6 +63,7 @@ pub(crate) fn args(
                     .as_f64()
                     .map_or(RawValue::Other(kind(v)), RawValue::Number),
                 Value::Bool(b) => RawValue::Bool(*b),
+                Value::String(t) => RawValue::Text(t.clone()),
                 other => RawValue::Other(kind(other)),
             };
             (k.clone(), raw)

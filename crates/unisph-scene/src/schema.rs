@@ -594,6 +594,9 @@ fn param_schema(p: &Param) -> Value {
         Kind::Flag { default } => {
             json!({ "description": doc, "type": "boolean", "default": default })
         }
+        Kind::Choice { options, default } => json!({
+            "description": doc, "type": "string", "enum": options, "default": default
+        }),
         Kind::Retired { .. } => json!({}),
     }
 }

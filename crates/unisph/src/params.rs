@@ -32,6 +32,11 @@ pub enum Kind {
     Count { default: u32, min: u32 },
     /// true or false.
     Flag { default: bool },
+    /// One of the names in `options`.
+    Choice {
+        options: &'static [&'static str],
+        default: &'static str,
+    },
     /// A key older scenes used: refused with this message, left out of the schema.
     Retired { message: &'static str },
 }
@@ -157,6 +162,22 @@ impl Param {
         }
     }
 
+    /// One of `options` by name, `default` if left out.
+    pub const fn choice(
+        key: &'static str,
+        options: &'static [&'static str],
+        default: &'static str,
+        doc: &'static str,
+    ) -> Self {
+        Self {
+            key,
+            unit: "1",
+            doc,
+            kind: Kind::Choice { options, default },
+            noun: "a name",
+        }
+    }
+
     /// A key that is no longer read, refused with `message`.
     pub const fn retired(key: &'static str, message: &'static str) -> Self {
         Self {
@@ -243,6 +264,21 @@ impl Param {
                 "invalid type: {}, expected true or false",
                 other.describe()
             )),
+            (Kind::Choice { options, .. }, RawValue::Text(t)) => {
+                match options.iter().find(|&&o| o == t) {
+                    Some(o) => Ok(Value::Choice(o)),
+                    None => Err(format!(
+                        "unknown {} `{t}`, expected {}",
+                        self.key,
+                        quoted(options)
+                    )),
+                }
+            }
+            (Kind::Choice { options, .. }, other) => Err(format!(
+                "invalid type: {}, expected one of {}",
+                other.describe(),
+                quoted(options)
+            )),
             (_, other) => Err(format!(
                 "invalid type: {}, expected {}",
                 other.describe(),
@@ -255,11 +291,21 @@ impl Param {
     }
 }
 
+/// "`a`, `b` or `c`".
+fn quoted(options: &[&str]) -> String {
+    let q: Vec<String> = options.iter().map(|o| format!("`{o}`")).collect();
+    match q.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+        _ => q.join(""),
+    }
+}
+
 /// What a reader found for a parameter.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RawValue {
     Number(f64),
     Bool(bool),
+    Text(String),
     /// Anything else, described for the message ("a string \"fast\"", "an array").
     Other(String),
 }
@@ -269,6 +315,7 @@ impl RawValue {
         match self {
             RawValue::Number(x) => format!("number {x}"),
             RawValue::Bool(b) => format!("boolean `{b}`"),
+            RawValue::Text(t) => format!("string \"{t}\""),
             RawValue::Other(s) => s.clone(),
         }
     }
@@ -280,6 +327,7 @@ pub enum Value {
     Real(f64),
     Count(u32),
     Flag(bool),
+    Choice(&'static str),
     /// A derived parameter that was left out.
     Absent,
 }
@@ -369,6 +417,7 @@ impl Args {
                 (None, Kind::Derived { .. }) => Value::Absent,
                 (None, Kind::Count { default, .. }) => Value::Count(default),
                 (None, Kind::Flag { default }) => Value::Flag(default),
+                (None, Kind::Choice { default, .. }) => Value::Choice(default),
                 (None, Kind::Retired { .. }) => Value::Absent,
             });
         }
@@ -417,6 +466,14 @@ impl Args {
 
     pub fn flag(&self, key: &str) -> bool {
         matches!(self.value(key), Value::Flag(true))
+    }
+
+    /// A choice parameter's name ("" if it is not one).
+    pub fn choice(&self, key: &str) -> &'static str {
+        match self.value(key) {
+            Value::Choice(c) => c,
+            _ => "",
+        }
     }
 
     /// `min_key` ≤ `max_key` and `max_key` ≥ 1: two iteration bounds that belong together.
