@@ -11,6 +11,8 @@ use unisph::field::FieldValues;
 use unisph::{Real, World};
 
 const METHODS: [&str; 2] = ["dfsph", "iisph"];
+/// DFSPH with the CG solver, spliced into the scenes' `"method": "{method}"`.
+const CG_DFSPH: &str = r#"dfsph", "solver": "cg"#;
 
 /// Largest density error and iteration count seen over a run.
 #[derive(Default, Debug)]
@@ -372,6 +374,12 @@ fn surge_front(method: &str) {
 #[test]
 fn dfsph_dam_break_front_follows_martin_moyce() {
     surge_front(METHODS[0]);
+}
+
+// The CG solver (issue #19) on the same dam break: the method block gains `"solver": "cg"`.
+#[test]
+fn dfsph_cg_dam_break_front_follows_martin_moyce() {
+    surge_front(CG_DFSPH);
 }
 
 #[test]

@@ -18,7 +18,7 @@ use rayon::prelude::*;
 
 use crate::parallel::CHUNK;
 use crate::periodic::Periodic;
-use crate::pressure::coupling::{CouplingBuild, FluidView, PressureCoupling, Solve};
+use crate::pressure::coupling::{CouplingBuild, FluidView, LinearRows, PressureCoupling, Solve};
 use crate::pressure::jacobi::JacobiSettings;
 use crate::pressure::system::BoundaryPressure;
 use crate::stage::Stage;
@@ -43,6 +43,8 @@ pub struct LatticeWalls {
     next: Vec<Real>,
     /// Last density-solve pressure per sample (Pa), for the warm start.
     pressure: Vec<Real>,
+    /// Rest volume of each row's sample.
+    volume: Vec<Real>,
 }
 
 impl LatticeWalls {
@@ -64,9 +66,7 @@ impl LatticeWalls {
     }
 
     fn scatter(&self, sample_q: &mut [Real]) {
-        for (&b, &q) in self.sample.iter().zip(&self.q) {
-            sample_q[b as usize] = q;
-        }
+        LinearRows::scatter(self, &self.q, sample_q);
     }
 
     /// Transpose the fluid–boundary pairs of lattice samples, in fluid order (sequential:
@@ -177,6 +177,10 @@ impl PressureCoupling for LatticeWalls {
         self.density.extend(rows.iter().map(|r| r.0));
         self.inv_diag.clear();
         self.inv_diag.extend(rows.iter().map(|r| r.1));
+        self.volume.clear();
+        let bs = b.ctx.boundary;
+        self.volume
+            .extend(self.sample.iter().map(|&s| bs.volume[s as usize]));
         let m = self.len();
         self.source.resize(m, 0.0);
         self.q.resize(m, 0.0);
@@ -266,6 +270,55 @@ impl PressureCoupling for LatticeWalls {
             self.pressure[b as usize] = q / (dt * dt);
             samples.q[b as usize] = 0.0;
         }
+    }
+
+    fn linear_rows(&mut self) -> Option<&mut dyn LinearRows> {
+        Some(self)
+    }
+}
+
+impl LinearRows for LatticeWalls {
+    fn len(&self) -> usize {
+        self.sample.len()
+    }
+
+    fn unknown(&self) -> &[Real] {
+        &self.q
+    }
+
+    fn set_unknown(&mut self, q: &[Real]) {
+        self.q.copy_from_slice(q);
+    }
+
+    fn source(&self) -> &[Real] {
+        &self.source
+    }
+
+    fn inv_diag(&self) -> &[Real] {
+        &self.inv_diag
+    }
+
+    fn weight(&self) -> &[Real] {
+        &self.volume
+    }
+
+    fn scatter(&self, q: &[Real], sample_q: &mut [Real]) {
+        for (&b, &q) in self.sample.iter().zip(q) {
+            sample_q[b as usize] = q;
+        }
+    }
+
+    fn apply(&self, fluid: &FluidView, out: &mut [Real]) {
+        out.par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(r, o)| {
+                *o = if self.inv_diag[r] > 0.0 {
+                    self.divergence_of(fluid.periodic, fluid.x, fluid.v, r)
+                } else {
+                    0.0
+                }
+            });
     }
 }
 

@@ -110,4 +110,34 @@ pub trait PressureCoupling: Stage {
     /// The step's velocities are final and the particles have moved by `dt`: move what the
     /// phase owns, its boundary samples included, and report its part of the step.
     fn advance(&mut self, _step: &Advance, _boundary: &mut BoundarySet, _run: &mut StageRun) {}
+
+    /// Its rows as a linear block of the pressure system, if they are one: constraints whose
+    /// forces are the transpose of their gradients, so that the whole system stays symmetric in
+    /// the volume-weighted inner product (`krylov.rs`). A phase without (rigid bodies, whose
+    /// contacts and friction are not linear) makes the solve fall back to Jacobi.
+    fn linear_rows(&mut self) -> Option<&mut dyn LinearRows> {
+        None
+    }
+}
+
+/// A coupled phase's rows as the Krylov solver sees them, between `begin` and `end`.
+pub trait LinearRows {
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Their unknowns: the warm start after `begin`.
+    fn unknown(&self) -> &[Real];
+    /// Take the solution (read by `end` and the reactions).
+    fn set_unknown(&mut self, q: &[Real]);
+    /// s_r, as `begin` set it.
+    fn source(&self) -> &[Real];
+    /// 1/|L_rr|, 0 for a row out of the solve.
+    fn inv_diag(&self) -> &[Real];
+    /// The rest volume of each row's sample: its weight in the inner product.
+    fn weight(&self) -> &[Real];
+    /// Write unknowns `q` (one per row) into the samples they act through.
+    fn scatter(&self, q: &[Real], sample_q: &mut [Real]);
+    /// D_r(fluid.v) per row: the rate of change of each row's ρ̃ under the fluid velocities.
+    fn apply(&self, fluid: &FluidView, out: &mut [Real]);
 }

@@ -10,6 +10,7 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::pressure::coupling::Solve;
 use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
+use crate::pressure::krylov::Solver;
 use crate::pressure::{
     advance_velocity, density_pressure_field, permute_state, retain_state, Couplings, PressureKind,
     PressureMethod, PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
@@ -20,6 +21,7 @@ use crate::Real;
 
 /// The parameters, as scenes give them.
 const PARAMS: &[Param] = &[
+    crate::pressure::krylov::SOLVER_PARAM,
     Param::real(
         "max_density_error",
         "%",
@@ -87,6 +89,7 @@ fn build(a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError>
         divergence_solve: a.flag("divergence_solve"),
         warm_start: a.flag("warm_start"),
         omega: a.real("omega") as Real,
+        solver: Solver::from_name(a.choice("solver")).unwrap_or_default(),
         ..Dfsph::default()
     }))
 }
@@ -107,6 +110,8 @@ pub struct Dfsph {
     pub warm_start: bool,
     /// Relaxation of the one-sided Jacobi update (1 as in SPlisHSPlasH).
     pub omega: Real,
+    /// Which iteration solves the pressure system.
+    pub solver: Solver,
     sys: PressureSystem,
     /// Last density-solve pressure per particle (Pa), the warm start of the next.
     density_warm_start: Vec<Real>,
@@ -126,6 +131,7 @@ impl Default for Dfsph {
             divergence_solve: true,
             warm_start: true,
             omega: DEFAULT_OMEGA,
+            solver: Solver::default(),
             sys: PressureSystem::default(),
             density_warm_start: Vec::new(),
             divergence_warm_start: Vec::new(),
@@ -197,7 +203,8 @@ impl PressureSolver for Dfsph {
 
     fn describe(&self) -> String {
         format!(
-            "dfsph (density error ≤ {} %, divergence error ≤ {} %/s, {}–{} iterations)",
+            "dfsph ({}, density error ≤ {} %, divergence error ≤ {} %/s, {}–{} iterations)",
+            self.solver.name(),
             100.0 * self.max_density_error,
             100.0 * self.max_divergence_error,
             self.min_iterations,
@@ -281,6 +288,19 @@ impl Dfsph {
         let previous = std::mem::take(&mut self.divergence_warm_start);
         let mut q = std::mem::take(&mut sys.unknown);
         sys.warm_start(&previous, warm, &mut q);
+        if self.solver == Solver::Cg && sys.krylov_possible(couplings) {
+            // Rows left out by their deficient neighbourhoods stay out: a warm start there would
+            // make them free rows of the CG solve (`krylov.rs`).
+            let count = &sys.neighbor_count;
+            q.par_iter_mut()
+                .with_min_len(CHUNK)
+                .zip(count.par_iter())
+                .for_each(|(q, &c)| {
+                    if c < MIN_DIVERGENCE_NEIGHBORS {
+                        *q = 0.0;
+                    }
+                });
+        }
         let js = JacobiSettings {
             tolerance: self.max_divergence_error,
             min_iterations: self.divergence_min_iterations,
@@ -288,7 +308,7 @@ impl Dfsph {
             omega: self.omega,
             one_sided: true,
         };
-        let report = sys.solve(ctx, &p.material, &mut q, js, couplings);
+        let report = sys.solve_with(self.solver, ctx, &p.material, &mut q, js, couplings);
         sys.end_coupled(ctx, &p.mass, &q, 1.0, couplings);
         p.v.par_iter_mut()
             .with_min_len(CHUNK)
@@ -323,6 +343,7 @@ impl Dfsph {
             // the layer below until it reads ρ₀, and the third layer of a resting column reads
             // 2.5 % below ρ₀ g (H − y) instead of 3.9 %. Everywhere, with the one-sided update,
             // the column lost its interior (layers at 0.8 ρ₀, kinetic energy ×10).
+            solver: self.solver,
             compression_only: CompressionOnly::Deficient(MIN_DIVERGENCE_NEIGHBORS),
         };
         let report = correct_density(

@@ -9,6 +9,7 @@
 use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
+use crate::pressure::krylov::Solver;
 use crate::pressure::{
     advance_velocity, density_pressure_field, permute_state, retain_state, Couplings, PressureKind,
     PressureMethod, PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
@@ -18,6 +19,7 @@ use crate::stage::{Stage, StageRun, StepContext};
 use crate::Real;
 
 const PARAMS: &[Param] = &[
+    crate::pressure::krylov::SOLVER_PARAM,
     Param::real(
         "max_density_error",
         "%",
@@ -65,6 +67,7 @@ fn build(a: &Args, _: &SceneInfo) -> Result<Box<dyn PressureSolver>, ParamError>
         min_iterations: min,
         max_iterations: max,
         omega: a.real("omega") as Real,
+        solver: Solver::from_name(a.choice("solver")).unwrap_or_default(),
         warm_start: a.flag("warm_start"),
         ..Iisph::default()
     }))
@@ -81,6 +84,8 @@ pub struct Iisph {
     /// Start from ½ of the last step's pressure (Δt-free units) as in the paper, where the
     /// prediction compresses.
     pub warm_start: bool,
+    /// Which iteration solves the pressure system.
+    pub solver: Solver,
     sys: PressureSystem,
     /// Last pressure per particle (Pa), the warm start of the next solve.
     warm_pressure: Vec<Real>,
@@ -94,6 +99,7 @@ impl Default for Iisph {
             max_iterations: 100,
             omega: 0.5,
             warm_start: true,
+            solver: Solver::default(),
             sys: PressureSystem::default(),
             warm_pressure: Vec::new(),
         }
@@ -141,7 +147,8 @@ impl PressureSolver for Iisph {
 
     fn describe(&self) -> String {
         format!(
-            "iisph (density error ≤ {} %, ω = {}, {}–{} iterations)",
+            "iisph ({}, density error ≤ {} %, ω = {}, {}–{} iterations)",
+            self.solver.name(),
             100.0 * self.max_density_error,
             self.omega,
             self.min_iterations,
@@ -191,6 +198,7 @@ impl PressureSolver for Iisph {
             // free surface of a resting column read 5 % below ρ₀ g (H − y) (the surface layer
             // compresses into the deficit below it), with compression only 2.5 % above; at the
             // surface particles alone (as DFSPH) 2.7 % below.
+            solver: self.solver,
             compression_only: CompressionOnly::Everywhere,
         };
         let (sys, warm) = (&mut self.sys, &mut self.warm_pressure);

@@ -7,6 +7,7 @@ use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
 use crate::pressure::coupling::{Couplings, FluidView, Solve};
+use crate::pressure::krylov::Solver;
 use crate::pressure::system::PressureSystem;
 use crate::report::SolveReport;
 use crate::stage::StepContext;
@@ -54,6 +55,8 @@ pub struct DensitySolve {
     /// Only rows whose source is a compression start from the last pressure.
     pub warm_compressed_only: bool,
     pub compression_only: CompressionOnly,
+    /// Which iteration solves it.
+    pub solver: Solver,
 }
 
 impl PressureSystem {
@@ -112,6 +115,24 @@ impl PressureSystem {
                 c.accept(&mut self.boundary);
             }
             iterations += 1;
+        }
+    }
+
+    /// Solve with `solver`: CG where every coupled phase in the solve has linear rows, relaxed
+    /// Jacobi otherwise (and when asked for).
+    pub fn solve_with(
+        &mut self,
+        solver: Solver,
+        ctx: &StepContext,
+        material: &[u16],
+        q: &mut [Real],
+        js: JacobiSettings,
+        couplings: &mut Couplings,
+    ) -> SolveReport {
+        if solver == Solver::Cg && self.krylov_possible(couplings) {
+            self.solve_cg(ctx, material, q, js, couplings)
+        } else {
+            self.solve(ctx, material, q, js, couplings)
         }
     }
 
@@ -218,6 +239,8 @@ impl PressureSystem {
 /// rest density does not lend its deficit to its neighbours (see `dfsph.rs`, `iisph.rs`). With
 /// `warm_compressed_only` only the rows whose source is a compression start from the last
 /// pressure, the others from zero. Coupled phases take part, from `warm` × their last pressure.
+/// Under the CG solver (`krylov.rs`) every row starts from `krylov::WARM` × the last pressure
+/// instead, and the source counts compression only at the free surface.
 pub fn correct_density(
     sys: &mut PressureSystem,
     ctx: &StepContext,
@@ -228,12 +251,26 @@ pub fn correct_density(
 ) -> SolveReport {
     let dt = ctx.dt;
     let (density, rest_density) = (&p.density, &p.rest_density);
+    // CG starts every row from `krylov::WARM` × the last pressure: its stopping test counts
+    // over-pressure too (`krylov.rs`), so an overshooting warm start is worked off, not passed.
+    let cg = how.solver == Solver::Cg && sys.krylov_possible(couplings);
+    // Under CG the source counts compression only at the free surface, whatever the solver
+    // asks: with IISPH's clamp everywhere, the complementarity test held the under-dense
+    // surface layers of a resting column apart (layer 2 at 1.24 ρ₀g(H − y)).
+    let compression_only = match cg {
+        true => CompressionOnly::Deficient(crate::pressure::krylov::SURFACE_NEIGHBORS),
+        false => how.compression_only,
+    };
+    let (warm, compressed_only) = match cg {
+        true if how.warm > 0.0 => (crate::pressure::krylov::WARM, false),
+        _ => (how.warm, how.warm_compressed_only),
+    };
     // The coupled phases begin first: moving samples' velocities enter the fluid's source.
-    sys.begin_coupled(Solve::Density, &p.v, dt, how.warm, couplings);
+    sys.begin_coupled(Solve::Density, &p.v, dt, warm, couplings);
     let counts = std::mem::take(&mut sys.neighbor_count);
     sys.set_source(ctx.neighbors, &p.v, |i, d| {
         let s = 1.0 - density[i] / rest_density[i] - dt * d;
-        let clamp = match how.compression_only {
+        let clamp = match compression_only {
             CompressionOnly::Nowhere => false,
             CompressionOnly::Deficient(min) => counts[i] < min,
             CompressionOnly::Everywhere => true,
@@ -246,8 +283,8 @@ pub fn correct_density(
     });
     sys.neighbor_count = counts;
     let mut q = std::mem::take(&mut sys.unknown);
-    sys.warm_start(pressure, how.warm * dt * dt, &mut q);
-    if how.warm_compressed_only {
+    sys.warm_start(pressure, warm * dt * dt, &mut q);
+    if compressed_only {
         q.par_iter_mut()
             .with_min_len(CHUNK)
             .zip(sys.source.par_iter())
@@ -257,7 +294,7 @@ pub fn correct_density(
                 }
             });
     }
-    let report = sys.solve(ctx, &p.material, &mut q, how.jacobi, couplings);
+    let report = sys.solve_with(how.solver, ctx, &p.material, &mut q, how.jacobi, couplings);
     let inv_dt = 1.0 / dt;
     let inv_dt2 = inv_dt * inv_dt;
     sys.end_coupled(ctx, &p.mass, &q, inv_dt2, couplings);

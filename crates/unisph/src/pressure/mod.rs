@@ -5,6 +5,7 @@ pub mod coupling;
 pub mod dfsph;
 pub mod iisph;
 pub mod jacobi;
+pub mod krylov;
 pub mod system;
 pub mod wcsph;
 
@@ -12,6 +13,7 @@ pub use coupling::{CouplingBuild, Couplings, FluidView, PressureCoupling, Solve}
 pub use dfsph::Dfsph;
 pub use iisph::Iisph;
 pub use jacobi::{CompressionOnly, DensitySolve, JacobiSettings};
+pub use krylov::Solver;
 pub use system::PressureSystem;
 pub use wcsph::Wcsph;
 

@@ -53,6 +53,10 @@ pub struct PressureSystem {
     pub(crate) inv_diag: Vec<Real>,
     /// 1/ρ₀_i.
     inv_rest_density: Vec<Real>,
+    /// V_i, the rows' weights in the inner product of the Krylov solver.
+    pub(crate) volume: Vec<Real>,
+    /// The Krylov solver's vectors.
+    pub(crate) krylov: crate::pressure::krylov::Krylov,
     /// Neighbours (dynamic + boundary) per particle.
     pub neighbor_count: Vec<u32>,
     /// Solver scratch: pressure acceleration G q, source, unknown.
@@ -181,6 +185,8 @@ impl PressureSystem {
         self.inv_rest_density.clear();
         self.inv_rest_density
             .par_extend(p.rest_density.par_iter().map(|&r| 1.0 / r));
+        self.volume.clear();
+        self.volume.extend_from_slice(vol);
         self.accel.resize(n, Vec3::ZERO);
         self.source.resize(n, 0.0);
     }
@@ -420,6 +426,8 @@ impl PressureSystem {
             + self.x.capacity() * v
             + (self.grad_sum.capacity() + self.accel.capacity()) * v
             + (self.inv_diag.capacity() + self.inv_rest_density.capacity()) * r
+            + self.volume.capacity() * r
+            + self.krylov.bytes()
             + (self.source.capacity() + self.next.capacity() + self.unknown.capacity()) * r
             + self.neighbor_count.capacity() * 4
             + self.boundary.pair.capacity() * v
@@ -431,8 +439,9 @@ impl PressureSystem {
     /// Bytes per particle the system holds at `pairs` dynamic neighbours per particle.
     pub fn bytes_per_particle(pairs: usize) -> usize {
         let (r, v) = (std::mem::size_of::<Real>(), std::mem::size_of::<Vec3>());
-        // pair scalars; x, g_i, G q; 1/|L_ii|, 1/ρ₀, source, unknown, next; counts
-        pairs * r + 3 * v + 5 * r + 4
+        // pair scalars; x, g_i, G q; 1/|L_ii|, 1/ρ₀, V, source, unknown, next; counts; the
+        // Krylov solver's vectors
+        pairs * r + 3 * v + 6 * r + 4 + crate::pressure::krylov::Krylov::BYTES_PER_ROW
     }
 }
 #[cfg(test)]

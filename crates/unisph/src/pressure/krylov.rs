@@ -1,0 +1,611 @@
+//! Projected conjugate gradients on the pressure system (issue #19): the default iteration of
+//! DFSPH's two solves and of IISPH, beside relaxed Jacobi (`jacobi.rs`, `solver: "jacobi"`).
+//!
+//! The operator of `system.rs` is L = D G with G = −M⁻¹ Jᵀ V and D = J, J the Jacobian of the
+//! constraints ρ̃ (fluid rows and the rows of coupled phases alike), M the masses and V the rest
+//! volumes: −L = J M⁻¹ Jᵀ V is self-adjoint and positive in the volume-weighted inner product
+//! ⟨x, y⟩_V = Σ_i V_i x_i y_i (tested below), so the constant-density solve with p ≥ 0 is the
+//! convex quadratic programme min ½⟨x, −L x⟩_V − ⟨−s, x⟩_V over x ≥ 0, whose gradient
+//! g = s − L x is the Jacobi solver's residual (g < 0: compression). Relaxed Jacobi needs a
+//! number of sweeps that grows with the square of the particles across the fluid; CG with the
+//! same diagonal preconditioner a number that grows with their count.
+//!
+//! The iteration: CG steps on the free rows (q > 0) in the V inner product, each step projected
+//! onto q ≥ 0 (rows it would push below zero are clamped and leave the free set), the gradient
+//! recurred without the clamps and evaluated afresh before the solve may stop; when the rows at
+//! the bound that are compressed outweigh the free gradient (Γ = 1), a steepest-descent step
+//! lets them in and CG restarts (the proportioning step of Dostál & Schöberl 2005's MPRGP). The
+//! solve stops when the Jacobi solver's error, the mean compression max(−g, 0) per material and
+//! per coupled phase, is within the tolerance, and so is the mean over-pressure max(g, 0) over
+//! rows with q > 0: the solution is the complementarity point to that tolerance, not merely a
+//! pressure that removes compression. That second test is what lets the solve start from the
+//! full last pressure (`jacobi::correct_density`): Jacobi raises pressure only and must start
+//! from half of it, or an overshooting warm start passes and a resting column bounces. The full
+//! warm start carries the hydrostatic part over, so each step solves for the change alone.
+//!
+//! Measured on the dam break of bench/dam_break.sh (DFSPH, 0.01 %, 2 threads, first 0.05–0.1 s),
+//! density iterations per step, Jacobi → CG: 3 600 particles 5.5 → 12.9; 30 000: 43.5 → 21.6;
+//! 240 000: 76.2 (9 steps at the cap of 100) → 37.2 (none), 2 778 → 1 173 ms per step.
+//! Tried first and dropped: CG on a fixed set of rows with active-set rounds (hundreds of rows
+//! changed sides per round, solves stalled at the cap); the free surface as Dirichlet rows with
+//! negative pressure allowed inside (blew up at step 16 of the 3 600-particle dam break); MPRGP
+//! proper (every step was an expansion, as some free-surface row always stops a CG step at the
+//! bound: 46.5 iterations per step at 3 600 particles, 1.9 % errors at 30 000).
+
+use rayon::prelude::*;
+
+use crate::neighbors::NeighborList;
+use crate::parallel::CHUNK;
+use crate::pressure::coupling::{Couplings, FluidView, LinearRows};
+use crate::pressure::jacobi::JacobiSettings;
+use crate::pressure::system::PressureSystem;
+use crate::report::SolveReport;
+use crate::stage::StepContext;
+use crate::Real;
+
+/// Which iteration solves the pressure system.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Solver {
+    /// Relaxed Jacobi (`jacobi.rs`): the papers' solvers.
+    #[default]
+    Jacobi,
+    /// Projected conjugate gradients (this file).
+    Cg,
+}
+
+impl Solver {
+    pub const NAMES: &'static [&'static str] = &["jacobi", "cg"];
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "jacobi" => Some(Solver::Jacobi),
+            "cg" => Some(Solver::Cg),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Jacobi => "jacobi",
+            Solver::Cg => "cg",
+        }
+    }
+}
+
+/// The `solver` parameter both implicit methods declare.
+pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
+    "solver",
+    Solver::NAMES,
+    "jacobi",
+    "Iteration of the pressure solves: `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid), or `cg`, projected conjugate gradients on the same system (iterations grow with their count; experimental: fluids filling a closed box keep currents of a few cm/s). Scenes with rigid bodies solve by Jacobi either way.",
+);
+
+/// Warm start of the CG density solve: this fraction of the last pressure. The full pressure
+/// carries the hydrostatic part over, but nothing then damps the near-null mode of a fluid that
+/// fills its container (a uniform pressure that moves no particle): a periodic channel between
+/// plates blew up at step 18 with 0.95. At 0.8 the 30 000-particle dam break needs 22.0
+/// iterations per step (20.6 at 1.0, 25.6 at ½ without the over-pressure test).
+pub const WARM: Real = 0.8;
+
+/// Fewest neighbours of a row that is not at the free surface (DFSPH's rule, METHODS.md §6.5).
+pub const SURFACE_NEIGHBORS: u32 = 20;
+
+/// The vectors of one solve over the fluid rows and the coupled phases' rows, concatenated
+/// (fluid first, then each linear phase in order), kept between steps for their allocations.
+#[derive(Default, Clone)]
+pub struct Krylov {
+    /// g = s − L x, the gradient of the objective (g < 0: compression).
+    g: Vec<Real>,
+    /// Search direction and −L applied to it.
+    d: Vec<Real>,
+    w: Vec<Real>,
+    /// Solution over all rows.
+    x: Vec<Real>,
+    /// Inner-product weight (rest volume) and preconditioner 1/|L_ii| of every row (0: out of
+    /// the solve).
+    weight: Vec<Real>,
+    inv_diag: Vec<Real>,
+    source: Vec<Real>,
+    /// Error group of every row: a fluid material, or a coupled phase after them.
+    group: Vec<u16>,
+    /// Rows per group that count in its mean, and whether each row counts (every fluid row, as
+    /// in the Jacobi solver; a phase's rows that are in the solve).
+    counts: Vec<usize>,
+    counted: Vec<bool>,
+    /// Start of each coupled phase's rows.
+    starts: Vec<usize>,
+}
+
+/// Proportioning parameter Γ: let in rows at the bound when their chopped gradient outweighs
+/// the free one by more than Γ.
+const GAMMA: f64 = 1.0;
+
+impl Krylov {
+    fn is_free(&self, i: usize) -> bool {
+        self.x[i] > 0.0 && self.inv_diag[i] > 0.0
+    }
+
+    /// φ_i = g_i on free rows.
+    fn free(&self, i: usize) -> Real {
+        if self.is_free(i) {
+            self.g[i]
+        } else {
+            0.0
+        }
+    }
+
+    /// β_i = min(g_i, 0) on rows of the solve at the bound.
+    fn chopped(&self, i: usize) -> Real {
+        if self.inv_diag[i] > 0.0 && self.x[i] <= 0.0 {
+            self.g[i].min(0.0)
+        } else {
+            0.0
+        }
+    }
+
+    /// ⟨φ, M φ⟩_V and ⟨β, M β⟩_V.
+    fn gradient_norms(&self) -> (f64, f64) {
+        let n = self.x.len();
+        let f = crate::parallel::sum(n, |i| {
+            let v = self.free(i);
+            (self.weight[i] * self.inv_diag[i] * v * v) as f64
+        });
+        let c = crate::parallel::sum(n, |i| {
+            let v = self.chopped(i);
+            (self.weight[i] * self.inv_diag[i] * v * v) as f64
+        });
+        (f, c)
+    }
+
+    /// d = M φ (`chopped`: d = M β).
+    fn direction(&mut self, chopped: bool) {
+        let mut d = std::mem::take(&mut self.d);
+        d.par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, d)| {
+                let v = if chopped {
+                    self.chopped(i)
+                } else {
+                    self.free(i)
+                };
+                *d = self.inv_diag[i] * v
+            });
+        self.d = d;
+    }
+
+    /// x ← max(x − α d, 0), g ← g − α w (w = −L d); whether any row was clamped (g then
+    /// misses the clamp).
+    fn step(&mut self, alpha: Real) -> bool {
+        let (d, w) = (&self.d, &self.w);
+        self.x
+            .par_iter_mut()
+            .zip(self.g.par_iter_mut())
+            .enumerate()
+            .with_min_len(CHUNK)
+            .map(|(i, (x, g))| {
+                let next = *x - alpha * d[i];
+                *g -= alpha * w[i];
+                *x = next.max(0.0);
+                next < 0.0
+            })
+            .reduce(|| false, |a, b| a || b)
+    }
+
+    /// Compression and over-pressure (see `group_error`).
+    fn errors(&self) -> (Real, Real) {
+        group_error(&self.g, &self.x, &self.group, &self.counts, &self.counted)
+    }
+
+    /// d ← M φ − γ d with γ = ⟨M φ, w⟩_V / ⟨d, w⟩_V: conjugate to the last direction.
+    fn conjugate(&mut self, dad: f64) {
+        let n = self.x.len();
+        let num = crate::parallel::sum(n, |i| {
+            (self.weight[i] * self.inv_diag[i] * self.free(i) * self.w[i]) as f64
+        });
+        let gamma = (num / dad) as Real;
+        let mut d = std::mem::take(&mut self.d);
+        d.par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, d)| {
+                *d = if self.is_free(i) {
+                    self.inv_diag[i] * self.g[i] - gamma * *d
+                } else {
+                    0.0
+                }
+            });
+        self.d = d;
+    }
+}
+
+impl Krylov {
+    /// Bytes per row: seven scalars, a group and a flag.
+    pub const BYTES_PER_ROW: usize = 7 * std::mem::size_of::<Real>() + 3;
+
+    pub fn bytes(&self) -> usize {
+        let r = std::mem::size_of::<Real>();
+        (self.g.capacity()
+            + self.d.capacity()
+            + self.w.capacity()
+            + self.x.capacity()
+            + self.weight.capacity()
+            + self.inv_diag.capacity()
+            + self.source.capacity())
+            * r
+            + self.group.capacity() * 2
+            + self.counted.capacity()
+    }
+}
+
+/// Mean compression max(−g, 0) and mean over-pressure (max(g, 0) where x > 0) per group (over the
+/// rows that count), the largest of each over the groups.
+fn group_error(
+    r: &[Real],
+    x: &[Real],
+    group: &[u16],
+    counts: &[usize],
+    counted: &[bool],
+) -> (Real, Real) {
+    let groups = counts.len();
+    let partial: Vec<Vec<f64>> = r
+        .par_chunks(CHUNK)
+        .enumerate()
+        .map(|(c, rows)| {
+            let mut e = vec![0.0f64; 2 * groups];
+            for (k, &ri) in rows.iter().enumerate() {
+                let i = c * CHUNK + k;
+                if counted[i] {
+                    let g = group[i] as usize;
+                    e[g] += (-ri).max(0.0) as f64;
+                    if x[i] > 0.0 {
+                        e[groups + g] += ri.max(0.0) as f64;
+                    }
+                }
+            }
+            e
+        })
+        .collect();
+    let mut totals = vec![0.0f64; 2 * groups];
+    for e in &partial {
+        for (t, v) in totals.iter_mut().zip(e) {
+            *t += v;
+        }
+    }
+    let worst = |t: &[f64]| {
+        t.iter()
+            .zip(counts)
+            .filter(|(_, &c)| c > 0)
+            .map(|(t, &c)| (t / c as f64) as Real)
+            .fold(0.0, Real::max)
+    };
+    (worst(&totals[..groups]), worst(&totals[groups..]))
+}
+
+/// Call `f(k, rows)` for the k-th coupled phase in the current solve (`coupled`), in order.
+fn each_linear(
+    couplings: &mut Couplings,
+    coupled: &[bool],
+    mut f: impl FnMut(usize, &mut dyn LinearRows),
+) {
+    let on = couplings.iter_mut().zip(coupled).filter(|(_, &on)| on);
+    for (k, (c, _)) in on.enumerate() {
+        f(k, c.linear_rows().expect("checked by krylov_possible"));
+    }
+}
+
+/// Σ weight_i a_i b_i in a fixed order.
+fn dot(weight: &[Real], a: &[Real], b: &[Real]) -> f64 {
+    let partial: Vec<f64> = weight
+        .par_chunks(CHUNK)
+        .zip(a.par_chunks(CHUNK))
+        .zip(b.par_chunks(CHUNK))
+        .map(|((w, a), b)| {
+            w.iter()
+                .zip(a)
+                .zip(b)
+                .map(|((&w, &a), &b)| (w * a * b) as f64)
+                .sum::<f64>()
+        })
+        .collect();
+    partial.iter().sum()
+}
+
+impl PressureSystem {
+    /// Whether every coupled phase has linear rows (CG can take them; a world with rigid
+    /// bodies solves by Jacobi).
+    pub(crate) fn krylov_possible(&self, couplings: &mut Couplings) -> bool {
+        couplings.iter_mut().all(|c| c.linear_rows().is_some())
+    }
+
+    /// L applied to `dir` (fluid rows then the phases' rows) into `out`; G(dir) is left in
+    /// `self.accel`.
+    fn apply(
+        &mut self,
+        ff: &NeighborList,
+        fb: &NeighborList,
+        dir: &[Real],
+        out: &mut [Real],
+        starts: &[usize],
+        couplings: &mut Couplings,
+    ) {
+        let n = self.accel.len();
+        self.apply_gradient(ff, fb, dir, starts, couplings);
+        let this = &*self;
+        out[..n]
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, o)| *o = this.divergence_of(ff, &this.accel, i));
+        let fluid = FluidView {
+            x: &self.x,
+            v: &self.accel,
+            periodic: &self.periodic,
+        };
+        each_linear(couplings, &self.coupled, |k, rows| {
+            let s = starts[k];
+            rows.apply(&fluid, &mut out[s..s + rows.len()]);
+        });
+    }
+
+    /// Projected preconditioned CG on min ½⟨x, −L x⟩_V − ⟨−s, x⟩_V over x ≥ 0 (`self.source` =
+    /// s), with the coupled phases that began this solve (all of them with linear rows). Same
+    /// contract as [`PressureSystem::solve`]: `q` holds the warm start on entry and the solution
+    /// on return, `self.accel` holds G q for it, and the error reported is that of the q
+    /// returned. Iterations count applications of L.
+    pub fn solve_cg(
+        &mut self,
+        ctx: &StepContext,
+        material: &[u16],
+        q: &mut [Real],
+        js: JacobiSettings,
+        couplings: &mut Couplings,
+    ) -> SolveReport {
+        let (ff, fb) = (ctx.neighbors, ctx.boundary_neighbors);
+        let n = q.len();
+        let mut kr = std::mem::take(&mut self.krylov);
+        self.gather(material, q, ctx.materials.len(), couplings, &mut kr);
+        let starts = kr.starts.clone();
+        // Rows out of the solve stay at zero.
+        kr.x.par_iter_mut()
+            .zip(kr.inv_diag.par_iter())
+            .for_each(|(x, &m)| *x = if m > 0.0 { x.max(0.0) } else { 0.0 });
+        self.residual(ff, fb, &starts, couplings, &mut kr);
+        // Applications of L after the first (as the Jacobi solver counts its updates).
+        let mut iterations = 0u32;
+        let (mut error, mut over) = kr.errors();
+        // Whether `kr.g` is exactly s − L x (no clamp since it was evaluated), and whether
+        // `self.accel` is G x.
+        let (mut exact, mut fresh) = (true, true);
+        kr.direction(false);
+        loop {
+            let converged = error <= js.tolerance && over <= js.tolerance;
+            if converged && !exact {
+                // The recurred gradient does not know the clamps since it was evaluated: check.
+                self.residual(ff, fb, &starts, couplings, &mut kr);
+                iterations += 1;
+                (exact, fresh) = (true, true);
+                (error, over) = kr.errors();
+                kr.direction(false);
+                continue;
+            }
+            if (converged && iterations >= js.min_iterations) || iterations >= js.max_iterations {
+                break;
+            }
+            let (free, chopped) = kr.gradient_norms();
+            if free <= 0.0 && chopped <= 0.0 {
+                break;
+            }
+            // Proportioning when the compressed rows at the bound outweigh the free ones: a
+            // steepest-descent step that lets them in, and CG restarts.
+            let proportioning = chopped > GAMMA * GAMMA * free;
+            if proportioning {
+                kr.direction(true);
+            }
+            let (d, mut w) = (std::mem::take(&mut kr.d), std::mem::take(&mut kr.w));
+            self.apply(ff, fb, &d, &mut w, &starts, couplings);
+            kr.d = d;
+            // w = −L d.
+            w.par_iter_mut().for_each(|w| *w = -*w);
+            kr.w = w;
+            iterations += 1;
+            fresh = false;
+            let dad = dot(&kr.weight, &kr.d, &kr.w);
+            if dad <= 0.0 {
+                break;
+            }
+            let alpha = (dot(&kr.weight, &kr.g, &kr.d) / dad) as Real;
+            exact &= !kr.step(alpha);
+            if proportioning {
+                kr.direction(false);
+            } else {
+                kr.conjugate(dad);
+            }
+            (error, over) = kr.errors();
+        }
+        if !exact {
+            // The cap stopped an iterate that clamped rows: the error of what is returned needs
+            // the true residual.
+            self.residual(ff, fb, &starts, couplings, &mut kr);
+            (error, _) = kr.errors();
+        } else if !fresh {
+            let x = std::mem::take(&mut kr.x);
+            self.apply_gradient(ff, fb, &x, &starts, couplings);
+            kr.x = x;
+        }
+        q.copy_from_slice(&kr.x[..n]);
+        let (x, samples) = (&kr.x, &mut self.boundary.q);
+        each_linear(couplings, &self.coupled, |k, rows| {
+            let s = kr.starts[k];
+            let m = rows.len();
+            rows.set_unknown(&x[s..s + m]);
+            rows.scatter(&x[s..s + m], samples);
+        });
+        self.iterations = iterations;
+        self.krylov = kr;
+        SolveReport {
+            iterations,
+            error,
+            converged: error <= js.tolerance,
+        }
+    }
+
+    /// g = s − L x into `kr.g` (G x left in `self.accel`).
+    fn residual(
+        &mut self,
+        ff: &NeighborList,
+        fb: &NeighborList,
+        starts: &[usize],
+        couplings: &mut Couplings,
+        kr: &mut Krylov,
+    ) {
+        let (x, mut g) = (std::mem::take(&mut kr.x), std::mem::take(&mut kr.g));
+        self.apply(ff, fb, &x, &mut g, starts, couplings);
+        g.par_iter_mut()
+            .zip(kr.source.par_iter())
+            .for_each(|(g, &s)| *g = s - *g);
+        kr.x = x;
+        kr.g = g;
+    }
+
+    /// G(x) into `self.accel`, the phases' parts of x scattered to their samples.
+    fn apply_gradient(
+        &mut self,
+        ff: &NeighborList,
+        fb: &NeighborList,
+        x: &[Real],
+        starts: &[usize],
+        couplings: &mut Couplings,
+    ) {
+        let n = self.accel.len();
+        let samples = &mut self.boundary.q;
+        each_linear(couplings, &self.coupled, |k, rows| {
+            let s = starts[k];
+            rows.scatter(&x[s..s + rows.len()], samples);
+        });
+        self.gradient(ff, fb, &x[..n]);
+    }
+
+    /// Lay out the rows: fluid first, then each coupled phase; warm start, source, weights,
+    /// preconditioner and error groups.
+    fn gather(
+        &self,
+        material: &[u16],
+        q: &[Real],
+        materials: usize,
+        couplings: &mut Couplings,
+        kr: &mut Krylov,
+    ) {
+        let n = q.len();
+        kr.x.clear();
+        kr.x.extend_from_slice(q);
+        kr.source.clear();
+        kr.source.extend_from_slice(&self.source);
+        kr.weight.clear();
+        kr.weight.extend_from_slice(&self.volume);
+        kr.inv_diag.clear();
+        kr.inv_diag.extend_from_slice(&self.inv_diag);
+        kr.group.clear();
+        kr.group.extend_from_slice(material);
+        kr.counts.clear();
+        kr.counts.resize(materials, 0);
+        for &m in material {
+            kr.counts[m as usize] += 1;
+        }
+        kr.counted.clear();
+        kr.counted.resize(n, true);
+        kr.starts.clear();
+        for (c, &on) in couplings.iter_mut().zip(&self.coupled) {
+            if !on {
+                continue;
+            }
+            let rows: &mut dyn LinearRows = c.linear_rows().expect("checked by krylov_possible");
+            kr.starts.push(kr.x.len());
+            let g = kr.counts.len() as u16;
+            kr.x.extend_from_slice(rows.unknown());
+            kr.source.extend_from_slice(rows.source());
+            kr.weight.extend_from_slice(rows.weight());
+            kr.inv_diag.extend_from_slice(rows.inv_diag());
+            kr.counted.extend(rows.inv_diag().iter().map(|&d| d > 0.0));
+            kr.group.extend(std::iter::repeat_n(g, rows.len()));
+            kr.counts
+                .push(rows.inv_diag().iter().filter(|&&d| d > 0.0).count());
+        }
+        let total = kr.x.len();
+        debug_assert!(total >= n);
+        for v in [&mut kr.g, &mut kr.d, &mut kr.w] {
+            v.resize(total, 0.0);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::boundary::LatticeWalls;
+    use crate::pressure::coupling::Solve;
+    use crate::pressure::system::tests::{block, block_on_a_wall};
+    use crate::stage::testing::Fixture;
+    use crate::Vec3;
+
+    fn pseudo_random(n: usize, seed: usize) -> Vec<Real> {
+        (0..n)
+            .map(|i| (((i * 7919 + seed * 104_729) % 1000) as Real) / 1000.0 - 0.3)
+            .collect()
+    }
+
+    // CG needs −L self-adjoint in the volume-weighted inner product: ⟨a, L b⟩_V = ⟨L a, b⟩_V over
+    // the fluid rows and the wall rows together, across a density ratio of 3.
+    #[test]
+    fn operator_is_symmetric_in_the_volume_inner_product() {
+        let (p, k, d, b) = block_on_a_wall();
+        let f = Fixture::new(&p, &k, d, b, 2);
+        let ctx = f.ctx(1e-3);
+        let mut sys = PressureSystem::default();
+        let mut couplings: Couplings = vec![Box::new(LatticeWalls::default())];
+        sys.build(&ctx, &p, &mut couplings);
+        let v = vec![Vec3::ZERO; p.len()];
+        sys.begin_coupled(Solve::Density, &v, 1e-3, 0.0, &mut couplings);
+        sys.set_source(&f.neighbors, &v, |_, d| d);
+        let q = vec![0.0; p.len()];
+        let mut kr = Krylov::default();
+        sys.gather(&p.material, &q, 2, &mut couplings, &mut kr);
+        let total = kr.x.len();
+        assert!(total > p.len() + 50, "wall rows take part: {total}");
+        // Rows out of the solve (inv_diag 0) are zero in both vectors.
+        let mask = |v: Vec<Real>| -> Vec<Real> {
+            v.iter()
+                .zip(&kr.inv_diag)
+                .map(|(&x, &m)| if m > 0.0 { x } else { 0.0 })
+                .collect()
+        };
+        let a = mask(pseudo_random(total, 1));
+        let bv = mask(pseudo_random(total, 2));
+        let (mut la, mut lb) = (vec![0.0; total], vec![0.0; total]);
+        let starts = kr.starts.clone();
+        sys.apply(
+            &f.neighbors,
+            &f.boundary_neighbors,
+            &a,
+            &mut la,
+            &starts,
+            &mut couplings,
+        );
+        sys.apply(
+            &f.neighbors,
+            &f.boundary_neighbors,
+            &bv,
+            &mut lb,
+            &starts,
+            &mut couplings,
+        );
+        let (ab, ba) = (dot(&kr.weight, &a, &lb), dot(&kr.weight, &la, &bv));
+        let aa = dot(&kr.weight, &a, &la);
+        assert!(aa < 0.0, "L is negative: {aa}");
+        assert!(
+            (ab - ba).abs() < 1e-4 * (ab.abs() + ba.abs()),
+            "⟨a, L b⟩ = {ab}, ⟨L a, b⟩ = {ba}"
+        );
+        let _ = block;
+    }
+}
