@@ -3,7 +3,7 @@
 #
 #   bench/dam_break.sh [--radius R] [--end-time T] [--threads N] [--build]
 #                      [--splash-only] [--unisph-only] [--bin PATH] [--kernel cubic|precomputed]
-#                      [--unisph-tolerance PCT]
+#                      [--unisph-tolerance PCT] [--solver cg|jacobi]
 #
 # Same geometry for both (scenes/dam_break.json: water block [0,0,0]-[0.5,1,0.48] in a closed
 # box with inner faces [0,0,0]-[2,1.6,0.48]), same fluid lattice (spacing 2r), DFSPH with a mean
@@ -15,6 +15,7 @@
 # unisph realises a slightly larger mean compression than SPlisHSPlasH (its solve stops on the
 # linearised error; the realised one is measured after the nonlinear position update).
 #
+# --solver sets unisph's pressure-solve iteration (default: the scene's, relaxed Jacobi).
 # --bin runs another unisph binary (a build of another commit, to compare two builds).
 # Makes bench/.venv with pysplishsplash on first use. Prints, for each code: particles, steps,
 # wall seconds, ms per step, µs per particle-step, seconds per simulated second; then the ratio
@@ -32,8 +33,9 @@ run_unisph=1
 bin=""
 kernel=cubic
 unisph_tolerance=""
+solver=""
 
-usage() { sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,22p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
   case "$1" in
     --radius) radius=$2; shift 2 ;;
@@ -41,6 +43,7 @@ while [ $# -gt 0 ]; do
     --threads) threads=$2; shift 2 ;;
     --kernel) kernel=$2; shift 2 ;;
     --unisph-tolerance) unisph_tolerance=$2; shift 2 ;;
+    --solver) solver=$2; shift 2 ;;
     --build) build=1; shift ;;
     --splash-only) run_unisph=0; shift ;;
     --unisph-only) run_splash=0; shift ;;
@@ -106,17 +109,19 @@ if [ "$run_unisph" = 1 ]; then
     (cd "$root" && cargo build --release -p unisph-cli)
   fi
   scene="$out/unisph_dam_break.json"
-  "$py" - "$here/unisph_dam_break.json" "$scene" "$radius" "$unisph_tolerance" <<'EOF'
+  "$py" - "$here/unisph_dam_break.json" "$scene" "$radius" "$unisph_tolerance" "$solver" <<'EOF'
 import json, sys
-src, dst, r, tol = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
+src, dst, r, tol, solver = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4], sys.argv[5]
 s = json.load(open(src))
 s["simulation"]["particle_radius"] = r
 if tol:
     s["simulation"]["pressure"]["max_density_error"] = float(tol)
+if solver:
+    s["simulation"]["pressure"]["solver"] = solver
 json.dump(s, open(dst, "w"), indent=2)
 EOF
   busy_warning unisph
-  echo "== unisph DFSPH: r = $radius m, end time $end_time s, $threads threads${unisph_tolerance:+, density tolerance $unisph_tolerance %}"
+  echo "== unisph DFSPH${solver:+ ($solver)}: r = $radius m, end time $end_time s, $threads threads${unisph_tolerance:+, density tolerance $unisph_tolerance %}"
   "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/unisph" --profile \
     >"$out/unisph.log" 2>&1 || { tail -30 "$out/unisph.log" >&2; echo "unisph run failed, log: $out/unisph.log" >&2; exit 1; }
   grep -E '^(done|  wall|  density solve|  divergence solve)' "$out/unisph.log" || true
