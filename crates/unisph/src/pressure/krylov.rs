@@ -1,5 +1,5 @@
-//! Projected conjugate gradients on the pressure system (issue #19): the default iteration of
-//! DFSPH's two solves and of IISPH, beside relaxed Jacobi (`jacobi.rs`, `solver: "jacobi"`).
+//! Projected conjugate gradients on the pressure system (issue #19): `solver: "cg"` for DFSPH's
+//! two solves and for IISPH, beside relaxed Jacobi (`jacobi.rs`, the default).
 //!
 //! The operator of `system.rs` is L = D G with G = −M⁻¹ Jᵀ V and D = J, J the Jacobian of the
 //! constraints ρ̃ (fluid rows and the rows of coupled phases alike), M the masses and V the rest
@@ -18,14 +18,19 @@
 //! solve stops when the Jacobi solver's error, the mean compression max(−g, 0) per material and
 //! per coupled phase, is within the tolerance, and so is the mean over-pressure max(g, 0) over
 //! rows with q > 0: the solution is the complementarity point to that tolerance, not merely a
-//! pressure that removes compression. That second test is what lets the solve start from the
-//! full last pressure (`jacobi::correct_density`): Jacobi raises pressure only and must start
+//! pressure that removes compression. That second test is what lets the solve start from near
+//! the full last pressure (`jacobi::correct_density`): Jacobi raises pressure only and must start
 //! from half of it, or an overshooting warm start passes and a resting column bounces. The full
-//! warm start carries the hydrostatic part over, so each step solves for the change alone.
+//! warm start carries the hydrostatic part over, so each step solves for the change alone; it is
+//! [`WARM`] = 0.8, not 1, so that the near-null mode of a fluid filling its box decays.
 //!
-//! Measured on the dam break of bench/dam_break.sh (DFSPH, 0.01 %, 2 threads, first 0.05–0.1 s),
-//! density iterations per step, Jacobi → CG: 3 600 particles 5.5 → 12.9; 30 000: 43.5 → 21.6;
-//! 240 000: 76.2 (9 steps at the cap of 100) → 37.2 (none), 2 778 → 1 173 ms per step.
+//! Measured with bench/scaling.sh (DFSPH, 0.01 %, 2 threads, first 0.05 s), density iterations
+//! per step, Jacobi → CG: 3 600 particles 2.5 → 7.1; 30 000: 31.3 → 18.4; 240 000: 76.2 (9 steps
+//! at the cap of 100) → 37.2 (none), 2 593 → 1 096 ms per step. Per iteration CG costs more at
+//! small N (two reductions and three streaming passes besides the two neighbour passes).
+//! Not the default yet: under it a liquid filling a closed box at rest keeps currents of
+//! 2–3 cm/s (Jacobi: below the tests' bound), Weiler 2018's Poiseuille profile is off by 12 %
+//! and IISPH's resting column reads 2.4 % above hydrostatic (issue #19's note).
 //! Tried first and dropped: CG on a fixed set of rows with active-set rounds (hundreds of rows
 //! changed sides per round, solves stalled at the cap); the free surface as Dirichlet rows with
 //! negative pressure allowed inside (blew up at step 16 of the 3 600-particle dam break); MPRGP
@@ -84,7 +89,8 @@ pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
 /// carries the hydrostatic part over, but nothing then damps the near-null mode of a fluid that
 /// fills its container (a uniform pressure that moves no particle): a periodic channel between
 /// plates blew up at step 18 with 0.95. At 0.8 the 30 000-particle dam break needs 22.0
-/// iterations per step (20.6 at 1.0, 25.6 at ½ without the over-pressure test).
+/// iterations per step over its first 0.1 s (20.6 at 1.0; 25.6 at ½ without the over-pressure
+/// test, which left a resting column 8 % below hydrostatic).
 pub const WARM: Real = 0.8;
 
 /// Fewest neighbours of a row that is not at the free surface (DFSPH's rule, METHODS.md §6.5).
