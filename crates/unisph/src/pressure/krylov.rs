@@ -31,11 +31,6 @@
 //! Not the default yet: under it a liquid filling a closed box at rest keeps currents of
 //! 2–3 cm/s (Jacobi: below the tests' bound), Weiler 2018's Poiseuille profile is off by 12 %
 //! and IISPH's resting column reads 2.4 % above hydrostatic (issue #19's note).
-//! Tried first and dropped: CG on a fixed set of rows with active-set rounds (hundreds of rows
-//! changed sides per round, solves stalled at the cap); the free surface as Dirichlet rows with
-//! negative pressure allowed inside (blew up at step 16 of the 3 600-particle dam break); MPRGP
-//! proper (every step was an expansion, as some free-surface row always stops a CG step at the
-//! bound: 46.5 iterations per step at 3 600 particles, 1.9 % errors at 30 000).
 
 use rayon::prelude::*;
 
