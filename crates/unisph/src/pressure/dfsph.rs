@@ -149,7 +149,7 @@ impl Default for Dfsph {
 pub const DEFAULT_OMEGA: Real = 1.0;
 /// Particles with fewer neighbours (dynamic + boundary) take no part in the divergence solve:
 /// deficient surface neighbourhoods otherwise "explode" (METHODS.md §6.5, 3D value).
-const MIN_DIVERGENCE_NEIGHBORS: u32 = 20;
+pub(crate) const MIN_DIVERGENCE_NEIGHBORS: u32 = 20;
 /// Warm-start weights. SPlisHSPlasH restarts the density solve from the full last solution and
 /// the divergence solve from half of it. With the full last pressure, a water column at rest
 /// (tests/implicit.rs) kept bouncing: the error counts compression only, so an overshooting warm

@@ -118,8 +118,8 @@ impl PressureSystem {
         }
     }
 
-    /// Solve with `solver`: CG where every coupled phase in the solve has linear rows, relaxed
-    /// Jacobi otherwise (and when asked for).
+    /// Solve with `solver`: CG where every coupled phase has linear rows, relaxed Jacobi
+    /// otherwise (and when asked for).
     pub fn solve_with(
         &mut self,
         solver: Solver,

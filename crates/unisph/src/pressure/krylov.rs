@@ -88,8 +88,8 @@ pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
 /// test, which left a resting column 8 % below hydrostatic).
 pub const WARM: Real = 0.8;
 
-/// Fewest neighbours of a row that is not at the free surface (DFSPH's rule, METHODS.md §6.5).
-pub const SURFACE_NEIGHBORS: u32 = 20;
+/// Fewest neighbours of a row that is not at the free surface: DFSPH's rule (METHODS.md §6.5).
+pub const SURFACE_NEIGHBORS: u32 = crate::pressure::dfsph::MIN_DIVERGENCE_NEIGHBORS;
 
 /// The vectors of one solve over the fluid rows and the coupled phases' rows, concatenated
 /// (fluid first, then each linear phase in order), kept between steps for their allocations.
@@ -218,9 +218,7 @@ impl Krylov {
             });
         self.d = d;
     }
-}
 
-impl Krylov {
     /// Bytes per row: seven scalars, a group and a flag.
     pub const BYTES_PER_ROW: usize = 7 * std::mem::size_of::<Real>() + 3;
 
@@ -545,7 +543,7 @@ mod tests {
     use super::*;
     use crate::boundary::LatticeWalls;
     use crate::pressure::coupling::Solve;
-    use crate::pressure::system::tests::{block, block_on_a_wall};
+    use crate::pressure::system::tests::block_on_a_wall;
     use crate::stage::testing::Fixture;
     use crate::Vec3;
 
@@ -607,6 +605,5 @@ mod tests {
             (ab - ba).abs() < 1e-4 * (ab.abs() + ba.abs()),
             "⟨a, L b⟩ = {ab}, ⟨L a, b⟩ = {ba}"
         );
-        let _ = block;
     }
 }
