@@ -8,8 +8,8 @@
 #
 # Prints one row per run: fluid particles, steps, ms per step, µs per particle-step, density-solve
 # iterations per step (mean, max, steps at the cap), divergence iterations, ns per
-# particle-iteration of the density solve (its profiled time / iterations / particles) and peak
-# RSS per fluid particle. r = 0.0025 is about 2 M particles: give it a short --end-time (0.01 s
+# particle-iteration of the density solve (its profiled time / iterations / particles), peak
+# RSS per fluid particle and `unisph check`'s estimate of it. r = 0.0025 is about 2 M particles: give it a short --end-time (0.01 s
 # is a few steps). Logs go to bench/out/scaling_*.log.
 set -euo pipefail
 
@@ -45,8 +45,8 @@ if [ -z "$bin" ]; then
   fi
 fi
 
-printf "%-7s %-6s %9s %6s %9s %8s %7s %5s %5s %6s %9s %8s\n" \
-  "r (m)" solver fluid steps "ms/step" "us/p-st" "rho it" max cap "div it" "ns/p-it" "B/p RSS"
+printf "%-7s %-6s %9s %6s %9s %8s %7s %5s %5s %6s %9s %8s %8s\n" \
+  "r (m)" solver fluid steps "ms/step" "us/p-st" "rho it" max cap "div it" "ns/p-it" "B/p RSS" "B/p est"
 for r in $radii; do
   for solver in $solvers; do
     scene="$out/scaling_${r}_${solver}.json"
@@ -59,11 +59,14 @@ s["simulation"]["particle_radius"] = r
 s["simulation"]["pressure"]["solver"] = solver
 json.dump(s, open(dst, "w"), indent=2)
 EOF
+    "$bin" check "$scene" >"$log.check" 2>&1 || { cat "$log.check" >&2; exit 1; }
     "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/scaling_run" \
       --profile >"$log" 2>&1 || { tail -20 "$log" >&2; echo "run failed: $log" >&2; exit 1; }
     python3 - "$log" "$r" "$solver" <<'EOF'
 import re, sys
 text = open(sys.argv[1]).read()
+estimate = re.search(r"estimated memory\s+[0-9.]+ MiB \((\d+) B per dynamic particle\)",
+                     open(sys.argv[1] + ".check").read())
 r, solver = sys.argv[2], sys.argv[3]
 done = re.search(r"done: ([0-9.]+) s simulated in (\d+) steps", text)
 wall = re.search(r"wall ([0-9.]+) s, ([0-9.]+) ms per step, ([0-9.]+) µs per particle-step, (\d+) particles", text)
@@ -77,10 +80,11 @@ if prof and rho and float(rho.group(1)) > 0:
     # profile column: total seconds of the stage over the run
     total_s = float(prof.group(1))
     ns = "%.0f" % (1e9 * total_s / (steps * float(rho.group(1)) * n))
-print("%-7s %-6s %9d %6d %9s %8s %7s %5s %5s %6s %9s %8s" % (
+print("%-7s %-6s %9d %6d %9s %8s %7s %5s %5s %6s %9s %8s %8s" % (
     r, solver, n, steps, wall.group(2), wall.group(3),
     rho.group(1) if rho else "-", rho.group(2) if rho else "-", rho.group(3) if rho else "-",
-    div.group(1) if div else "-", ns, peak.group(1) if peak else "-"))
+    div.group(1) if div else "-", ns, peak.group(1) if peak else "-",
+    estimate.group(1) if estimate else "-"))
 EOF
   done
 done

@@ -71,7 +71,10 @@ pub fn check(scene: &Path) -> ExitCode {
         println!("  periodic axes       {}", axes.join(", "));
     }
     println!("  pressure            {}", s.pressure);
-    let mem = built.world.estimated_memory();
+    // The process itself before any scene: code, the runtime and the threads' stacks (a
+    // 432-particle dam break peaks at 6.6 MiB).
+    const PROCESS_BYTES: usize = 6 << 20;
+    let mem = built.world.estimated_memory() + PROCESS_BYTES;
     println!(
         "  estimated memory    {:.1} MiB ({:.0} B per dynamic particle)",
         mem as f64 / 1048576.0,

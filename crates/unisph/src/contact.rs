@@ -197,7 +197,7 @@ impl Stage for SolidGuard {
         &[CONTACTS]
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+    fn estimated_bytes(&self, p: &Particles, _: &crate::stage::Sizes) -> usize {
         // A body label and an inverse mass per particle.
         p.len() * (4 + std::mem::size_of::<Real>())
     }

@@ -345,7 +345,7 @@ impl CellGrid {
             debug_assert_eq!(idx.len(), counts.iter().map(|&c| c as usize).sum::<usize>());
         }
         list.indices.clear();
-        list.indices.resize(total as usize, 0);
+        crate::parallel::resize_with_headroom(&mut list.indices, total as usize, 0);
         let out = SharedMut::new(&mut list.indices);
         parts
             .par_iter()

@@ -9,6 +9,17 @@ use crate::Real;
 /// the order of floating-point combination) is the same on any number of threads.
 pub const CHUNK: usize = 512;
 
+/// Resize `v` to `len`, growing its allocation to `len` plus 1/16 rather than to twice its
+/// capacity (`Vec`'s amortised growth). Per-pair arrays grow by a few per cent from step to step
+/// as a fluid settles or splashes; doubling then held twice the memory they use (the 240 000-
+/// particle dam break kept 53 MiB for its fluid neighbour indices, 27 of them in use).
+pub fn resize_with_headroom<T: Clone>(v: &mut Vec<T>, len: usize, value: T) {
+    if len > v.capacity() {
+        v.reserve_exact(len + len / 16 - v.len());
+    }
+    v.resize(len, value);
+}
+
 /// Sum of `f(i)` for `i` in `0..n`, combined in a fixed order.
 pub fn sum(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
     let partial: Vec<f64> = (0..n.div_ceil(CHUNK))
@@ -112,6 +123,22 @@ pub fn radix_sort_pairs(pairs: &mut Vec<(u64, u32)>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn growing_by_a_few_percent_keeps_a_sixteenth_spare_not_double() {
+        // A per-pair array that grows by 1 % from step to step: Vec's doubling would hold 200 000
+        // slots for 101 000; the headroom rule at most len + len/16, and the values are kept.
+        let mut v: Vec<u32> = (0..100_000).collect();
+        v.shrink_to_fit();
+        resize_with_headroom(&mut v, 101_000, 7);
+        assert!(v.capacity() >= 101_000 && v.capacity() <= 101_000 + 101_000 / 16);
+        assert_eq!((v[99_999], v[100_000], v.len()), (99_999, 7, 101_000));
+        // Within the spare room nothing is reallocated; shrinking keeps the allocation.
+        let cap = v.capacity();
+        resize_with_headroom(&mut v, 101_000 + 101_000 / 32, 0);
+        resize_with_headroom(&mut v, 50_000, 0);
+        assert_eq!((v.capacity(), v.len()), (cap, 50_000));
+    }
 
     #[test]
     fn radix_sort_matches_stable_sort() {

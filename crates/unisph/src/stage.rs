@@ -85,6 +85,25 @@ pub struct StageRun<'a> {
     pub stats: &'a mut StepStats,
 }
 
+/// What a memory estimate knows before the first step: the boundary samples and the pair counts
+/// of one neighbour search at the starting positions.
+pub struct Sizes<'a> {
+    pub boundary: &'a BoundarySet,
+    /// Fluid–fluid pairs over all particles (each pair counted from both sides).
+    pub fluid_pairs: usize,
+    /// Fluid–boundary pairs over all particles.
+    pub boundary_pairs: usize,
+    /// Dynamic particles.
+    pub particles: usize,
+}
+
+impl Sizes<'_> {
+    /// Mean neighbours per dynamic particle, rounded up (at least 1).
+    pub fn pairs_per_particle(&self) -> usize {
+        self.fluid_pairs.div_ceil(self.particles.max(1)).max(1)
+    }
+}
+
 /// What every stage has.
 pub trait Stage: Any + Send + Sync {
     /// A short name, for profiles and messages.
@@ -102,7 +121,7 @@ pub trait Stage: Any + Send + Sync {
     fn solids_ready(&mut self, _solids: &Solids) {}
 
     /// Bytes the stage will hold for the particles `p` (an estimate before the first step).
-    fn estimated_bytes(&self, _p: &Particles, _boundary: &BoundarySet) -> usize {
+    fn estimated_bytes(&self, _p: &Particles, _sizes: &Sizes) -> usize {
         0
     }
 

@@ -381,20 +381,49 @@ impl World {
         })
     }
 
-    /// Bytes the run will hold, estimated with 40 fluid and 15 boundary neighbours per particle.
+    /// Bytes the run will hold, estimated from one neighbour search at the starting positions
+    /// (its lists are dropped again): the pair counts set the neighbour lists and every stage's
+    /// per-pair arrays.
     pub fn estimated_memory(&self) -> usize {
+        let sizes = self.sizes();
         let n = self.particles.len();
         let v = std::mem::size_of::<Vec3>();
-        let per_particle = Particles::bytes_per_particle()
-            + 4 * (40 + 15 + 2)      // neighbour lists (indices + offsets)
-            + 4 + v + 2 * 12; // grid: order, sorted positions, sort pairs and their buffer
-                              // position, volume, self density, lattice flag, grid.
+        // Neighbour lists: indices (with the headroom of `resize_with_headroom`) and offsets,
+        // and the search's own copy of the larger one while it is joined (`neighbors_into`).
+        let pairs = sizes.fluid_pairs + sizes.boundary_pairs;
+        let lists = pairs * 17 / 16 * 4 + 2 * 4 * n;
+        let search = sizes.fluid_pairs.max(sizes.boundary_pairs) * 9 / 8 * 4 + 4 * n;
+        // Grid: order, sorted positions, sort pairs and their buffer.
+        let per_particle = Particles::bytes_per_particle() + 4 + v + 2 * 12;
+        // Position, volume, self density, lattice flag, grid.
         let per_boundary = v + 2 * std::mem::size_of::<Real>() + 1 + 4 + v + 12;
         let stages: usize = self
             .pipeline
             .stages()
-            .map(|s| s.estimated_bytes(&self.particles, &self.boundary))
+            .map(|s| s.estimated_bytes(&self.particles, &sizes))
             .sum();
-        n * per_particle + self.boundary.len() * per_boundary + self.solids.bytes() + stages
+        n * per_particle
+            + lists
+            + search
+            + self.boundary.len() * per_boundary
+            + self.solids.bytes()
+            + stages
+    }
+
+    /// Pair counts of a neighbour search at the current positions.
+    fn sizes(&self) -> crate::stage::Sizes<'_> {
+        let (x, h) = (&self.particles.x, self.settings.support_radius);
+        let mut grid = CellGrid::default();
+        grid.rebuild_periodic(x, h, self.settings.periodic);
+        let mut list = NeighborList::default();
+        grid.neighbors_into(x, h, true, &mut list);
+        let fluid_pairs = list.indices.len();
+        self.boundary.grid.neighbors_into(x, h, false, &mut list);
+        crate::stage::Sizes {
+            boundary: &self.boundary,
+            fluid_pairs,
+            boundary_pairs: list.indices.len(),
+            particles: x.len(),
+        }
     }
 }

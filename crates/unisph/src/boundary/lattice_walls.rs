@@ -91,8 +91,8 @@ impl LatticeWalls {
             }
         }
         self.offsets.push(total);
-        self.fluid.resize(total as usize, 0);
-        self.grad.resize(total as usize, 0.0);
+        crate::parallel::resize_with_headroom(&mut self.fluid, total as usize, 0);
+        crate::parallel::resize_with_headroom(&mut self.grad, total as usize, 0.0);
         for i in 0..p.len() {
             let s0 = fb.offsets[i] as usize;
             for (slot, &bj) in fb.of(i).iter().enumerate() {
@@ -150,16 +150,15 @@ impl Stage for LatticeWalls {
 
     fn estimated_bytes(
         &self,
-        p: &crate::particles::Particles,
-        boundary: &crate::boundary::BoundarySet,
+        _: &crate::particles::Particles,
+        sizes: &crate::stage::Sizes,
     ) -> usize {
-        // V_b ∇W_ib and w'(r)/r per fluid–wall pair (≈ 15 per particle) on the fluid side, the
-        // transposed entry (index and scalar) on the wall side; per row next to the fluid ≈ 8
-        // scalars, and a pressure and an unknown per sample.
+        // V_b ∇W_ib, w'(r)/r and the list's index per fluid–wall pair on the fluid side, the
+        // transposed entry (index and scalar) on the wall side; per row next to the fluid ≈ 8 scalars, and a
+        // pressure and an unknown per sample.
         let (v, r) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Real>());
-        p.len() * 15 * (v + r + 4 + r)
-            + boundary.len() * (8 * r + 4 + v) / 2
-            + boundary.len() * 2 * r
+        let samples = sizes.boundary.len();
+        sizes.boundary_pairs * (v + r + 4 + 4 + r) + samples * (8 * r + 4 + v) / 2 + samples * 2 * r
     }
 }
 

@@ -255,8 +255,8 @@ impl Stage for ElasticSolids {
         })
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
-        // At ≈ 40 rest pairs per solid: the gathered arrays (x, v, a, force, F, Q) and the
+    fn estimated_bytes(&self, p: &Particles, sizes: &crate::stage::Sizes) -> usize {
+        // At the fluid's mean neighbour count as rest pairs per solid: the gathered arrays (x, v, a, force, F, Q) and the
         // models' own.
         let solids = p
             .material
@@ -267,7 +267,7 @@ impl Stage for ElasticSolids {
         let own: usize = self
             .models
             .iter()
-            .map(|m| m.bytes(solids, 40 * solids))
+            .map(|m| m.bytes(solids, sizes.pairs_per_particle() * solids))
             .sum();
         solids * (4 * v + 2 * m) + own
     }

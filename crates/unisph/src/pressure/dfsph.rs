@@ -174,9 +174,10 @@ impl Stage for Dfsph {
         retain_state(&mut self.divergence_warm_start, keep);
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
-        // The system at ≈ 40 neighbours, and two warm starts.
-        p.len() * (PressureSystem::bytes_per_particle(40) + 2 * std::mem::size_of::<Real>())
+    fn estimated_bytes(&self, p: &Particles, sizes: &crate::stage::Sizes) -> usize {
+        // The system, and two warm starts.
+        PressureSystem::estimated_bytes(sizes, self.solver == Solver::Cg)
+            + p.len() * 2 * std::mem::size_of::<Real>()
     }
 
     fn reports(&self) -> &'static [ReportSpec] {

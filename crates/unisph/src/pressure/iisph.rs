@@ -119,8 +119,9 @@ impl Stage for Iisph {
         retain_state(&mut self.warm_pressure, keep);
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
-        p.len() * (PressureSystem::bytes_per_particle(40) + std::mem::size_of::<Real>())
+    fn estimated_bytes(&self, p: &Particles, sizes: &crate::stage::Sizes) -> usize {
+        PressureSystem::estimated_bytes(sizes, self.solver == Solver::Cg)
+            + p.len() * std::mem::size_of::<Real>()
     }
 
     fn reports(&self) -> &'static [ReportSpec] {

@@ -120,7 +120,7 @@ impl PressureSystem {
         self.periodic = *per;
         let n = p.len();
         let (x, vol, mass) = (&p.x, &p.rest_volume, &p.mass);
-        self.pair_grad.resize(ff.indices.len(), 0.0);
+        crate::parallel::resize_with_headroom(&mut self.pair_grad, ff.indices.len(), 0.0);
         let pair = SharedMut::new(&mut self.pair_grad);
         let h = k.support();
         (0..n).into_par_iter().with_min_len(CHUNK).for_each(|i| {
@@ -226,9 +226,9 @@ impl PressureSystem {
         };
         // w'(r)/r once per pair, for both sides of the pair terms.
         let mut dw = std::mem::take(&mut bp.pair_dw);
-        dw.resize(fb.indices.len(), 0.0);
+        crate::parallel::resize_with_headroom(&mut dw, fb.indices.len(), 0.0);
         let mut pair = std::mem::take(&mut bp.pair);
-        pair.resize(fb.indices.len(), Vec3::ZERO);
+        crate::parallel::resize_with_headroom(&mut pair, fb.indices.len(), Vec3::ZERO);
         let (shared, shared_dw) = (SharedMut::new(&mut pair), SharedMut::new(&mut dw));
         (0..p.len())
             .into_par_iter()
@@ -436,12 +436,20 @@ impl PressureSystem {
             + (self.boundary.offsets.capacity() + self.boundary.indices.capacity()) * 4
     }
 
-    /// Bytes per particle the system holds at `pairs` dynamic neighbours per particle.
-    pub fn bytes_per_particle(pairs: usize) -> usize {
+    /// Bytes the system will hold for the pair counts in `sizes` (`krylov`: with the CG
+    /// solver's vectors).
+    pub fn estimated_bytes(sizes: &crate::stage::Sizes, krylov: bool) -> usize {
         let (r, v) = (std::mem::size_of::<Real>(), std::mem::size_of::<Vec3>());
-        // pair scalars; x, g_i, G q; 1/|L_ii|, 1/ρ₀, V, source, unknown, next; counts; the
-        // Krylov solver's vectors
-        pairs * r + 3 * v + 6 * r + 4 + crate::pressure::krylov::Krylov::BYTES_PER_ROW
+        // Per pair a scalar (with the headroom of `resize_with_headroom`); per particle x, g_i,
+        // G q; 1/|L_ii|, 1/ρ₀, V, source, unknown, next; counts; the Krylov solver's vectors.
+        let rows = 3 * v + 6 * r + 4;
+        let rows = rows
+            + if krylov {
+                crate::pressure::krylov::Krylov::BYTES_PER_ROW
+            } else {
+                0
+            };
+        sizes.fluid_pairs * 17 / 16 * r + sizes.particles * rows
     }
 }
 #[cfg(test)]

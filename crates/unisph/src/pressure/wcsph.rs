@@ -177,7 +177,7 @@ impl Stage for Wcsph {
         })
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+    fn estimated_bytes(&self, p: &Particles, _: &crate::stage::Sizes) -> usize {
         // p/ρ² per particle while the force is summed.
         p.len() * std::mem::size_of::<Real>()
     }

@@ -583,11 +583,16 @@ impl Stage for RigidBodies {
         "rigid bodies"
     }
 
-    fn estimated_bytes(&self, p: &crate::particles::Particles, _: &BoundarySet) -> usize {
+    fn estimated_bytes(
+        &self,
+        _: &crate::particles::Particles,
+        sizes: &crate::stage::Sizes,
+    ) -> usize {
         let (v, r) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Real>());
         // Per sample: local offset, normal, lever, position, volume, body, ≈ 30 contact entries
-        // and ≈ 15 fluid entries (index and scalar); the fluid side's copy of the pair lists.
-        self.local.len() * (4 * v + r + 4 + 45 * (4 + 2 * r) + 6 * r) + p.len() * 15 * 4
+        // and ≈ 15 fluid entries (index and scalar); the fluid side's copy of the fluid–boundary
+        // pair lists.
+        self.local.len() * (4 * v + r + 4 + 45 * (4 + 2 * r) + 6 * r) + sizes.boundary_pairs * 4
     }
 
     fn reports(&self) -> &'static [ReportSpec] {

@@ -137,7 +137,7 @@ impl Stage for SurfaceTension {
         }
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+    fn estimated_bytes(&self, p: &Particles, _: &crate::stage::Sizes) -> usize {
         p.len() * std::mem::size_of::<Vec3>()
     }
 

@@ -158,7 +158,7 @@ pub(crate) fn same_material_pairs<T: Copy + Default + Send + Sync>(
         offsets.push(total);
     }
     pairs.clear();
-    pairs.resize(total as usize, T::default());
+    crate::parallel::resize_with_headroom(pairs, total as usize, T::default());
     let out = crate::parallel::SharedMut::new(pairs);
     let offsets = &*offsets;
     members

@@ -99,15 +99,15 @@ impl Stage for Peer2015Viscosity {
         "peer2015"
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
-        // ≈ 40 pairs of (index, m_j W_ij), a diagonal, a block and three vectors per member.
+    fn estimated_bytes(&self, p: &Particles, sizes: &crate::stage::Sizes) -> usize {
+        // The fluid's mean neighbour count in pairs of (index, m_j W_ij), a diagonal, a block and three vectors per member.
         let (v, m, r) = (
             std::mem::size_of::<Vec3>(),
             std::mem::size_of::<Mat3>(),
             std::mem::size_of::<Real>(),
         );
         let members = self.by_material.members(&p.material);
-        members * (40 * (4 + r) + r + m + 3 * v + 8) + p.len() * 4
+        members * (sizes.pairs_per_particle() * (4 + r) + r + m + 3 * v + 8) + p.len() * 4
     }
 
     fn reports(&self) -> &'static [ReportSpec] {

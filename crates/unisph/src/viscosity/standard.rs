@@ -156,7 +156,7 @@ impl Stage for ExplicitViscosity {
         })
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+    fn estimated_bytes(&self, p: &Particles, _: &crate::stage::Sizes) -> usize {
         // V_j = m_j/ρ_j per particle while the force is summed.
         p.len() * std::mem::size_of::<Real>()
     }

@@ -134,12 +134,13 @@ impl Stage for Takahashi2015Viscosity {
             .retain(&mut self.members, keep, p, &self.by_material);
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+    fn estimated_bytes(&self, p: &Particles, sizes: &crate::stage::Sizes) -> usize {
         // The Morris part as Weiler 2018's, and its own pairs (index, m_j ∇W_ij), stresses and
         // two vectors per member.
         let (v, m) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Mat3>());
         let members = self.by_material.members(&p.material);
-        members * (40 * (4 + v) + 2 * m + 6 * v + 12 + 40 * (4 + v) + 3 * m + 2 * v) + p.len() * 4
+        let pairs = sizes.pairs_per_particle();
+        members * (2 * pairs * (4 + v) + 5 * m + 8 * v + 12) + p.len() * 4
     }
 
     fn reports(&self) -> &'static [ReportSpec] {

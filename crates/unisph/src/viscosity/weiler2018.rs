@@ -134,11 +134,11 @@ impl Stage for Weiler2018Viscosity {
             .retain(&mut self.members, keep, p, &self.by_material);
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
-        // ≈ 40 pairs of (index, u_ij), two blocks and six vectors per member, and its index.
+    fn estimated_bytes(&self, p: &Particles, sizes: &crate::stage::Sizes) -> usize {
+        // The fluid's mean neighbour count in pairs of (index, u_ij), two blocks and six vectors per member, and its index.
         let (v, m) = (std::mem::size_of::<Vec3>(), std::mem::size_of::<Mat3>());
         let members = self.by_material.members(&p.material);
-        members * (40 * (4 + v) + 2 * m + 6 * v + 12) + p.len() * 4
+        members * (sizes.pairs_per_particle() * (4 + v) + 2 * m + 6 * v + 12) + p.len() * 4
     }
 
     fn reports(&self) -> &'static [ReportSpec] {

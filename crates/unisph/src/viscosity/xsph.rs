@@ -33,7 +33,7 @@ impl Stage for Xsph {
         "XSPH"
     }
 
-    fn estimated_bytes(&self, p: &Particles, _: &crate::boundary::BoundarySet) -> usize {
+    fn estimated_bytes(&self, p: &Particles, _: &crate::stage::Sizes) -> usize {
         p.len() * std::mem::size_of::<Vec3>()
     }
 }
