@@ -291,7 +291,12 @@ pub fn run(opts: &Options) -> ExitCode {
         Ok(l) => l,
         Err(code) => return code,
     };
-    while world.time < end * (1.0 - 1e-9) {
+    // The run ends within a millionth of the end time (as the Python module lands on a time):
+    // steps are f32, so the sum of the last ones can fall a rounding short of it, and a step of
+    // that remainder (1e-12 s) made the density solve remove the fluid's compression in it:
+    // 10⁵ m/s at `--end-time 0.0002`.
+    let slack = 1e-6 * end.max(1e-3);
+    while world.time < end - slack {
         let next = (((frame + 1) as f64) * interval).min(end);
         let max_dt = (next - world.time).max(0.0) as unisph::Real;
         if let Err(e) = world.step(max_dt) {

@@ -532,6 +532,37 @@ fn schema_lists_units_and_methods() {
 }
 
 #[test]
+fn a_run_ends_on_its_end_time_without_a_step_of_the_rounding_left() {
+    // The DFSPH dam break at r = 0.04 (432 particles), run to 0.2 ms: its one step of f32
+    // 0.0002 lands a rounding short of the end, and the run used to take a second step of that
+    // remainder and blow up at 6·10⁴ m/s. Now it stops after the one.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("dam.json");
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/unisph_dam_break.json"),
+    )
+    .unwrap()
+    .replacen("\"particle_radius\": 0.02", "\"particle_radius\": 0.04", 1);
+    std::fs::write(&scene, text).unwrap();
+    let out_dir = dir.path().join("out");
+    let out = unisph(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--end-time",
+        "0.0002",
+        "-o",
+        out_dir.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}{stderr}");
+    assert!(
+        format!("{stdout}{stderr}").contains("in 1 steps"),
+        "{stdout}{stderr}"
+    );
+}
+
+#[test]
 fn a_blow_up_stops_with_exit_3_and_keeps_written_frames() {
     let dir = tempfile::tempdir().unwrap();
     // A block thrown at 2000 m/s exceeds max_speed (1000 m/s) on the first step.
