@@ -247,6 +247,13 @@ impl CellGrid {
     }
 
     /// As [`CellGrid::neighbors`], reusing `list`'s allocations.
+    ///
+    /// Each chunk of queries writes straight into a region of `list.indices` sized from what the
+    /// same chunk found last time (and 1/8 and two per query more), and the regions are closed
+    /// up afterwards, so no second copy of the lists exists (joining per-chunk lists held one:
+    /// 16 % of the peak memory of the 240 000-particle dam break). A chunk that outgrows its
+    /// region goes on counting; the search then runs again into regions of the exact sizes. The
+    /// first search of a list counts only, and runs again the same way.
     pub fn neighbors_into(
         &self,
         queries: &[Vec3],
@@ -256,106 +263,159 @@ impl CellGrid {
     ) {
         debug_assert!(radius <= self.cell_size * (1.0 + 1e-6));
         let n = queries.len();
-        if self.order.is_empty() {
-            // No points (a scene without walls): every list is empty.
+        if self.order.is_empty() || n == 0 {
+            // No points (a scene without walls) or no queries: every list is empty.
             list.offsets.clear();
             list.offsets.resize(n + 1, 0);
             list.indices.clear();
             return;
         }
+        let chunks = n.div_ceil(CHUNK);
+        let range = |c: usize| c * CHUNK..((c + 1) * CHUNK).min(n);
+        let mut room: Vec<usize> = match list.offsets.len() == n + 1 {
+            true => (0..chunks)
+                .map(|c| {
+                    let r = range(c);
+                    let last = (list.offsets[r.end] - list.offsets[r.start]) as usize;
+                    last + last / 8 + 2 * r.len()
+                })
+                .collect(),
+            false => vec![0; chunks],
+        };
+        loop {
+            let mut region = Vec::with_capacity(chunks + 1);
+            region.push(0usize);
+            for (c, &r) in room.iter().enumerate() {
+                region.push(region[c] + r);
+            }
+            if list.indices.len() < region[chunks] {
+                crate::parallel::resize_with_headroom(&mut list.indices, region[chunks], 0);
+            }
+            let out = SharedMut::new(&mut list.indices);
+            let found: Vec<(Vec<u32>, bool)> = (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let (mut at, end) = (region[c], region[c + 1]);
+                    let mut counts = Vec::with_capacity(CHUNK);
+                    let push = |j| {
+                        if at == end {
+                            return false;
+                        }
+                        // SAFETY: the regions [region[c], region[c + 1]) are disjoint and in
+                        // bounds of `list.indices`.
+                        unsafe { out.write(at, j) };
+                        at += 1;
+                        true
+                    };
+                    let fits = self.search_chunk(
+                        queries,
+                        range(c),
+                        radius,
+                        exclude_self,
+                        &mut counts,
+                        push,
+                    );
+                    (counts, fits)
+                })
+                .collect();
+            let used: Vec<usize> = found
+                .iter()
+                .map(|(counts, _)| counts.iter().map(|&k| k as usize).sum())
+                .collect();
+            if found.iter().all(|(_, fits)| *fits) {
+                list.offsets.clear();
+                list.offsets.reserve(n + 1);
+                list.offsets.push(0);
+                let mut len = 0usize;
+                for (c, (counts, _)) in found.iter().enumerate() {
+                    // Close up: every region starts at or after where its lists go.
+                    list.indices
+                        .copy_within(region[c]..region[c] + used[c], len);
+                    for &k in counts {
+                        len += k as usize;
+                        list.offsets.push(len as u32);
+                    }
+                }
+                list.indices.truncate(len);
+                return;
+            }
+            room = used;
+        }
+    }
+
+    /// The neighbours of the queries `range`, in order, handed to `push` until it returns false
+    /// (the caller's room is full); the count of each query into `counts`, all of them counted
+    /// either way. Whether every neighbour was taken.
+    fn search_chunk(
+        &self,
+        queries: &[Vec3],
+        range: std::ops::Range<usize>,
+        radius: Real,
+        exclude_self: bool,
+        counts: &mut Vec<u32>,
+        mut push: impl FnMut(u32) -> bool,
+    ) -> bool {
         let r2 = radius * radius;
         let inv = 1.0 / self.cell_size;
-        // Each chunk of queries collects its lists on its own; chunks are joined in order.
-        let parts: Vec<(Vec<u32>, Vec<u32>)> = (0..n.div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|chunk| {
-                let range = chunk * CHUNK..((chunk + 1) * CHUNK).min(n);
-                let mut counts = Vec::with_capacity(range.len());
-                let mut idx = Vec::with_capacity(range.len() * 40);
-                let mut runs = Vec::with_capacity(27);
-                let mut image_runs = Vec::with_capacity(27);
-                let mut images = Vec::with_capacity(8);
-                let mut last_key = None;
-                for i in range {
-                    let before = idx.len();
-                    let skip = if exclude_self { i as u32 } else { u32::MAX };
-                    let [sx, sy, sz] = &self.sorted;
-                    // The query itself, then (periodic axes only) its images across near faces.
-                    // A period of at least 2 radius finds each point through one image at most.
-                    self.periodic.images(queries[i], radius, &mut images);
-                    for (m, &shift) in images.iter().enumerate() {
-                        let q = queries[i] + shift;
-                        let key = self.key_of_cell(cell_of(q, inv));
-                        let runs = if m == 0 {
-                            if last_key != Some(key) {
-                                self.neighbor_runs(key, &mut runs);
-                                last_key = Some(key);
+        let mut runs = Vec::with_capacity(27);
+        let mut image_runs = Vec::with_capacity(27);
+        let mut images = Vec::with_capacity(8);
+        let mut last_key = None;
+        let mut taken = true;
+        let [sx, sy, sz] = &self.sorted;
+        for i in range {
+            let mut found = 0u32;
+            let skip = if exclude_self { i as u32 } else { u32::MAX };
+            // The query itself, then (periodic axes only) its images across near faces.
+            // A period of at least 2 radius finds each point through one image at most.
+            self.periodic.images(queries[i], radius, &mut images);
+            for (m, &shift) in images.iter().enumerate() {
+                let q = queries[i] + shift;
+                let key = self.key_of_cell(cell_of(q, inv));
+                let runs = if m == 0 {
+                    if last_key != Some(key) {
+                        self.neighbor_runs(key, &mut runs);
+                        last_key = Some(key);
+                    }
+                    &runs
+                } else {
+                    self.neighbor_runs(key, &mut image_runs);
+                    &image_runs
+                };
+                for &(s, e) in runs {
+                    let (s, e) = (s as usize, e as usize);
+                    // Blocks of LANES distance tests (vectorised) give a bit mask of the
+                    // points within `radius`; the set bits are pushed in order. The padding
+                    // at infinity and the mask of the run's length cover the last block.
+                    for start in (s..e).step_by(LANES) {
+                        let (bx, by, bz) = (
+                            &sx[start..start + LANES],
+                            &sy[start..start + LANES],
+                            &sz[start..start + LANES],
+                        );
+                        let mut mask = 0u32;
+                        for l in 0..LANES {
+                            let (dx, dy, dz) = (bx[l] - q.x, by[l] - q.y, bz[l] - q.z);
+                            mask |= u32::from(dx * dx + dy * dy + dz * dz < r2) << l;
+                        }
+                        let left = e - start;
+                        if left < LANES {
+                            mask &= (1u32 << left) - 1;
+                        }
+                        while mask != 0 {
+                            let j = self.order[start + mask.trailing_zeros() as usize];
+                            if j != skip {
+                                taken = taken && push(j);
+                                found += 1;
                             }
-                            &runs
-                        } else {
-                            self.neighbor_runs(key, &mut image_runs);
-                            &image_runs
-                        };
-                        for &(s, e) in runs {
-                            let (s, e) = (s as usize, e as usize);
-                            // Blocks of LANES distance tests (vectorised) give a bit mask of the
-                            // points within `radius`; the set bits are pushed in order. The padding
-                            // at infinity and the mask of the run's length cover the last block.
-                            for start in (s..e).step_by(LANES) {
-                                let (bx, by, bz) = (
-                                    &sx[start..start + LANES],
-                                    &sy[start..start + LANES],
-                                    &sz[start..start + LANES],
-                                );
-                                let mut mask = 0u32;
-                                for l in 0..LANES {
-                                    let (dx, dy, dz) = (bx[l] - q.x, by[l] - q.y, bz[l] - q.z);
-                                    mask |= u32::from(dx * dx + dy * dy + dz * dz < r2) << l;
-                                }
-                                let left = e - start;
-                                if left < LANES {
-                                    mask &= (1u32 << left) - 1;
-                                }
-                                while mask != 0 {
-                                    let j = self.order[start + mask.trailing_zeros() as usize];
-                                    if j != skip {
-                                        idx.push(j);
-                                    }
-                                    mask &= mask - 1;
-                                }
-                            }
+                            mask &= mask - 1;
                         }
                     }
-                    counts.push((idx.len() - before) as u32);
                 }
-                (counts, idx)
-            })
-            .collect();
-        list.offsets.clear();
-        list.offsets.reserve(n + 1);
-        list.offsets.push(0);
-        let mut total = 0u32;
-        let mut starts = Vec::with_capacity(parts.len());
-        for (counts, idx) in &parts {
-            starts.push(total as usize);
-            for &c in counts {
-                total += c;
-                list.offsets.push(total);
             }
-            debug_assert_eq!(idx.len(), counts.iter().map(|&c| c as usize).sum::<usize>());
+            counts.push(found);
         }
-        list.indices.clear();
-        crate::parallel::resize_with_headroom(&mut list.indices, total as usize, 0);
-        let out = SharedMut::new(&mut list.indices);
-        parts
-            .par_iter()
-            .zip(starts.par_iter())
-            .for_each(|((_, idx), &start)| {
-                for (k, &j) in idx.iter().enumerate() {
-                    // SAFETY: chunk ranges [start, start + idx.len()) are disjoint and in bounds.
-                    unsafe { out.write(start + k, j) };
-                }
-            });
+        taken
     }
 }
 
@@ -416,6 +476,46 @@ mod tests {
             let mut got = list.of(i).to_vec();
             got.sort_unstable();
             assert_eq!(&got, e, "query {i}");
+        }
+    }
+
+    /// `list` against brute force.
+    fn matches_brute(list: &NeighborList, q: &[Vec3], points: &[Vec3], h: Real, ex: bool) {
+        let expected = brute(q, points, h, ex);
+        assert_eq!(list.len(), q.len());
+        for (i, e) in expected.iter().enumerate() {
+            let mut got = list.of(i).to_vec();
+            got.sort_unstable();
+            assert_eq!(&got, e, "query {i}");
+        }
+    }
+
+    #[test]
+    fn a_list_rebuilt_in_place_matches_a_fresh_search() {
+        // The second search writes into regions sized by the first (the in-place path); the
+        // points then move (a few lists grow past their region, which sends the search down
+        // the first-time path, or stay within it); and they gather into a quarter of the volume
+        // (every chunk outgrows its region). Each result equals brute force, and the in-place
+        // result equals a fresh search element for element, order included.
+        let mut rng = Rng(11);
+        let mut pts: Vec<Vec3> = (0..6_000).map(|_| rng.vec(1.0)).collect();
+        let h = 0.08;
+        let mut list = NeighborList::default();
+        for round in 0..4 {
+            let grid = CellGrid::build(&pts, h);
+            grid.neighbors_into(&pts, h, true, &mut list);
+            matches_brute(&list, &pts, &pts, h, true);
+            let fresh = grid.neighbors(&pts, h, true);
+            assert_eq!(
+                (&list.offsets, &list.indices),
+                (&fresh.offsets, &fresh.indices)
+            );
+            for p in pts.iter_mut() {
+                *p = match round {
+                    2 => *p * 0.5,
+                    _ => *p + rng.vec(0.01),
+                };
+            }
         }
     }
 

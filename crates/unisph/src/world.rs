@@ -388,11 +388,10 @@ impl World {
         let sizes = self.sizes();
         let n = self.particles.len();
         let v = std::mem::size_of::<Vec3>();
-        // Neighbour lists: indices (with the headroom of `resize_with_headroom`) and offsets,
-        // and the search's own copy of the larger one while it is joined (`neighbors_into`).
+        // Neighbour lists: indices with the room the search writes into (`neighbors_into`: 1/8
+        // and two per query more than last time), and offsets.
         let pairs = sizes.fluid_pairs + sizes.boundary_pairs;
-        let lists = pairs * 17 / 16 * 4 + 2 * 4 * n;
-        let search = sizes.fluid_pairs.max(sizes.boundary_pairs) * 9 / 8 * 4 + 4 * n;
+        let lists = (pairs * 9 / 8 + 2 * 2 * n) * 4 + 2 * 4 * n;
         // Grid: order, sorted positions, sort pairs and their buffer.
         let per_particle = Particles::bytes_per_particle() + 4 + v + 2 * 12;
         // Position, volume, self density, lattice flag, grid.
@@ -402,12 +401,7 @@ impl World {
             .stages()
             .map(|s| s.estimated_bytes(&self.particles, &sizes))
             .sum();
-        n * per_particle
-            + lists
-            + search
-            + self.boundary.len() * per_boundary
-            + self.solids.bytes()
-            + stages
+        n * per_particle + lists + self.boundary.len() * per_boundary + self.solids.bytes() + stages
     }
 
     /// Pair counts of a neighbour search at the current positions.
