@@ -159,6 +159,8 @@ impl CellGrid {
         self.order.par_extend(pairs.par_iter().map(|p| p.1));
         for (axis, coord) in self.sorted.iter_mut().enumerate() {
             coord.clear();
+            // Room for the padding too: pushing it onto a full array doubled the allocation.
+            coord.reserve_exact(n + LANES);
             coord.par_extend(pairs.par_iter().map(|p| points[p.1 as usize][axis]));
             coord.extend([Real::INFINITY; LANES]);
         }
