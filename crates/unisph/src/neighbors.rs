@@ -471,14 +471,7 @@ mod tests {
             Some(q) => (q, false),
             None => (points, true),
         };
-        let list = grid.neighbors(q, h, ex);
-        let expected = brute(q, points, h, ex);
-        assert_eq!(list.len(), q.len());
-        for (i, e) in expected.iter().enumerate() {
-            let mut got = list.of(i).to_vec();
-            got.sort_unstable();
-            assert_eq!(&got, e, "query {i}");
-        }
+        matches_brute(&grid.neighbors(q, h, ex), q, points, h, ex);
     }
 
     /// `list` against brute force.
