@@ -254,8 +254,9 @@ impl CellGrid {
     /// same chunk found last time (and 1/8 and two per query more), and the regions are closed
     /// up afterwards, so no second copy of the lists exists (joining per-chunk lists held one:
     /// 16 % of the peak memory of the 240 000-particle dam break). A chunk that outgrows its
-    /// region goes on counting; the search then runs again into regions of the exact sizes. The
-    /// first search of a list counts only, and runs again the same way.
+    /// region goes on counting; the search then runs again into regions of the exact sizes. So
+    /// callers that search every step keep their list: a new one (two per query) usually takes
+    /// two passes.
     pub fn neighbors_into(
         &self,
         queries: &[Vec3],
@@ -274,16 +275,19 @@ impl CellGrid {
         }
         let chunks = n.div_ceil(CHUNK);
         let range = |c: usize| c * CHUNK..((c + 1) * CHUNK).min(n);
-        let mut room: Vec<usize> = match list.offsets.len() == n + 1 {
-            true => (0..chunks)
-                .map(|c| {
-                    let r = range(c);
-                    let last = (list.offsets[r.end] - list.offsets[r.start]) as usize;
-                    last + last / 8 + 2 * r.len()
-                })
-                .collect(),
-            false => vec![0; chunks],
-        };
+        // Room per chunk: what the same queries found last time; for a list of other queries,
+        // its mean per query; and 1/8 and two per query more.
+        let mean = list.indices.len().div_ceil(list.offsets.len().max(2) - 1);
+        let mut room: Vec<usize> = (0..chunks)
+            .map(|c| {
+                let r = range(c);
+                let last = match list.offsets.len() == n + 1 {
+                    true => (list.offsets[r.end] - list.offsets[r.start]) as usize,
+                    false => mean * r.len(),
+                };
+                last + last / 8 + 2 * r.len()
+            })
+            .collect();
         loop {
             let mut region = Vec::with_capacity(chunks + 1);
             region.push(0usize);
@@ -487,10 +491,10 @@ mod tests {
 
     #[test]
     fn a_list_rebuilt_in_place_matches_a_fresh_search() {
-        // The second search writes into regions sized by the first (the in-place path); the
-        // points then move (a few lists grow past their region, which sends the search down
-        // the first-time path, or stay within it); and they gather into a quarter of the volume
-        // (every chunk outgrows its region). Each result equals brute force, and the in-place
+        // The first search outgrows its two per query and runs again at the exact sizes; the
+        // second writes into regions sized by the first; the points then move (a few lists may
+        // grow past their region and run again, or stay within it); and they gather into an
+        // eighth of the volume (every chunk outgrows its region). Each result equals brute force, and the in-place
         // result equals a fresh search element for element, order included.
         let mut rng = Rng(11);
         let mut pts: Vec<Vec3> = (0..6_000).map(|_| rng.vec(1.0)).collect();

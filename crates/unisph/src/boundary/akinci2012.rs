@@ -42,6 +42,8 @@ pub struct BoundarySet {
     moving_velocity: Vec<Vec3>,
     /// Grid over the moving samples, rebuilt every step.
     pub(crate) moving_grid: CellGrid,
+    /// The fluid's moving samples within h, kept between steps for the search's sizes.
+    pub(crate) moving_neighbors: crate::neighbors::NeighborList,
 }
 
 /// The wall surface a boundary sample stands for, for the no-slip condition of the viscous terms.
@@ -137,6 +139,7 @@ impl BoundarySet {
             surfaces: Vec::new(),
             moving_velocity: Vec::new(),
             moving_grid: CellGrid::default(),
+            moving_neighbors: Default::default(),
         }
     }
 

@@ -59,8 +59,11 @@ impl BoundaryModel for BoundarySet {
             return;
         }
         let queries: Vec<Vec3> = near.iter().map(|&i| x[i as usize]).collect();
-        let moving = self.moving_grid.neighbors(&queries, support, false);
+        let mut moving = std::mem::take(&mut self.moving_neighbors);
+        self.moving_grid
+            .neighbors_into(&queries, support, false, &mut moving);
         merge_lists(neighbors, &near, &moving, start as u32);
+        self.moving_neighbors = moving;
     }
 
     fn samples(&self) -> &BoundarySet {

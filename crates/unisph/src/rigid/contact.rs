@@ -13,6 +13,7 @@ use rayon::prelude::*;
 
 use crate::boundary::BoundarySet;
 use crate::kernel::Kernel;
+use crate::neighbors::NeighborList;
 use crate::pressure::coupling::Solve;
 use crate::rigid::{Body, Motion, CONTACT_OMEGA};
 use crate::{Real, Vec3};
@@ -46,6 +47,10 @@ pub struct Contacts {
     last_divergence: Vec<Real>,
     /// Global index of the first body sample.
     first: usize,
+    /// Each body sample's wall and moving samples within h, kept for their allocations
+    /// (`CellGrid::neighbors_into` sizes its search from the last one).
+    walls: NeighborList,
+    moving: NeighborList,
 }
 
 /// ρ̃_r − 1 of bodies that touch: Σ_k V_k W_rk of a sample a spacing d from a lattice wall's
@@ -103,8 +108,12 @@ impl Contacts {
         self.first = first;
         self.last_pressure.resize(n, 0.0);
         self.last_divergence.resize(n, 0.0);
-        let walls = boundary.grid.neighbors(x, h, false);
-        let moving = boundary.moving_grid.neighbors(x, h, true);
+        let (mut walls, mut moving) = (
+            std::mem::take(&mut self.walls),
+            std::mem::take(&mut self.moving),
+        );
+        boundary.grid.neighbors_into(x, h, false, &mut walls);
+        boundary.moving_grid.neighbors_into(x, h, true, &mut moving);
         let entries: Vec<Vec<(u32, Vec3, Real)>> = (0..n)
             .into_par_iter()
             .map(|s| {
@@ -131,6 +140,7 @@ impl Contacts {
                 e
             })
             .collect();
+        (self.walls, self.moving) = (walls, moving);
         for v in [&mut self.sample, &mut self.offsets, &mut self.other] {
             v.clear();
         }
