@@ -4,7 +4,7 @@
 mod common;
 
 use unisph::elasticity::ElasticSolids;
-use unisph::{Quat, Real, Vec3, World};
+use unisph::{Mat3, Quat, Real, Vec3, World};
 
 /// Step to time `t` (s), calling `before` ahead of every step and `after` after it.
 fn run_until(
@@ -426,11 +426,9 @@ fn a_spinning_plastic_cube_keeps_its_shape_below_yield_and_its_set_after_yieldin
     assert!(dev < 0.01 * edge, "deviation {dev} m");
 }
 
-#[test]
-fn a_dough_ball_squashed_to_half_its_height_keeps_its_volume_within_7_percent() {
-    // A ball of radius 0.1 m (d = 2 cm) on the floor, squashed by a lid that comes down at
-    // 0.1 m/s (a hundredth of the elastic wave speed) to 0.095 m above the floor.
-    let mut w = common::scene_with_meshes(
+/// The dough ball of radius 0.1 m (d = 2 cm) the volume tests squash, not yet stepped.
+fn dough_ball() -> World {
+    common::scene_with_meshes(
         r#"{
   "simulation": { "particle_radius": 0.01, "end_time": 1.2, "time_step": { "max": 0.002 },
                   "pressure": { "method": "dfsph" } },
@@ -449,12 +447,56 @@ fn a_dough_ball_squashed_to_half_its_height_keeps_its_volume_within_7_percent() 
   ]
 }"#,
     )
-    .world;
+    .world
+}
+
+#[test]
+fn the_occupied_volume_reads_a_deformed_ball_to_within_a_percent() {
+    // The measure of the squash test, on the start ball deformed by known maps: N d³ is its
+    // volume (the sampled lattice), det F the change.
+    let w = dough_ball();
+    let (d, x0) = (w.spacing(), shape(&w));
+    let v0 = x0.len() as f64 * (d as f64).powi(3);
+    let c = x0.iter().copied().sum::<Vec3>() / x0.len() as Real;
+    let flat = (2.0 as Real).sqrt();
+    for (name, f, tolerance) in [
+        ("as sampled", Mat3::IDENTITY, 0.005),
+        (
+            "grown by 9.27 %",
+            Mat3::from_diagonal(Vec3::splat(1.03)),
+            0.01,
+        ),
+        (
+            "squashed to half its height",
+            Mat3::from_diagonal(Vec3::new(flat, 0.5, flat)),
+            0.015,
+        ),
+        (
+            "sheared by 0.5",
+            Mat3::from_cols(Vec3::X, Vec3::new(0.5, 1.0, 0.0), Vec3::Z),
+            0.01,
+        ),
+    ] {
+        let x: Vec<Vec3> = x0.iter().map(|p| c + f * (*p - c)).collect();
+        let error = common::occupied_volume(&x, d) / (v0 * f.determinant() as f64) - 1.0;
+        println!(
+            "occupied volume of the ball {name}: {:+.2} %",
+            100.0 * error
+        );
+        assert!(error.abs() < tolerance, "{name}: {error}");
+    }
+}
+
+#[test]
+fn a_dough_ball_squashed_to_half_its_height_keeps_its_volume_within_2_percent() {
+    // The ball on the floor, squashed by a lid that comes down at 0.1 m/s (a hundredth of the
+    // elastic wave speed) to 0.095 m above the floor.
+    let mut w = dough_ball();
     let d = w.spacing();
     let original = shape(&w);
     let height = |x: &[Vec3]| height(x, d);
     let h0 = height(&original);
-    let v0 = common::convex_volume(&original, 0.5 * d as f64);
+    let v0 = common::occupied_volume(&original, d);
     let mut rebuilt = 0;
     let mut pairs = w.solids.neighbors.indices.len();
     run_until(
@@ -468,19 +510,16 @@ fn a_dough_ball_squashed_to_half_its_height_keeps_its_volume_within_7_percent() 
         },
     );
     let end = shape(&w);
-    let (h, v) = (height(&end), common::convex_volume(&end, 0.5 * d as f64));
+    let (h, v) = (height(&end), common::occupied_volume(&end, d));
     let plastic = &w.stage::<ElasticSolids>().expect("elastic").plastic;
     let strain = plastic.iter().map(|p| p.equivalent).fold(0.0, Real::max);
     println!(
-        "dough ball: height {h0:.3} → {h:.3} m ({:.1} %), volume {:+.2} % (convex hull grown by d/2), largest plastic strain {strain:.2}, rest state rebuilt {rebuilt} times",
+        "dough ball: height {h0:.3} → {h:.3} m ({:.1} %), volume {:+.2} % (occupied volume), largest plastic strain {strain:.2}, rest state rebuilt {rebuilt} times",
         100.0 * h / h0,
         100.0 * (v / v0 - 1.0)
     );
     assert!(h < 0.55 * h0, "height {h} of {h0}");
-    // The issue asks for 2 %; measured +4.3 % (+5.4 % without the plastic stage's density
-    // correction), growing steadily with the flow, not at the rebuilds. Held here at 7 % so that
-    // a change for the worse shows.
-    assert!((v / v0 - 1.0).abs() < 0.07, "volume {v} of {v0}");
+    assert!((v / v0 - 1.0).abs() < 0.02, "volume {v} of {v0}");
     assert!(rebuilt > 0, "the rest state was never rebuilt");
 }
 

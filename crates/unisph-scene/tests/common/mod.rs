@@ -94,107 +94,99 @@ pub fn rigid_fit(w: &World, shape: &[Vec3], q: Quat) -> (Quat, Real, Vec3) {
     (q, worst, l)
 }
 
-/// Volume of the convex hull of `points` grown by `rho` (m³), by Steiner's formula
-/// V + S ρ + M ρ² + 4/3 π ρ³ (S the hull's area, M its integral of mean curvature: half the sum
-/// of edge length × the angle between the normals of the edge's faces). With ρ = d/2 it is the
-/// volume of a convex body sampled on a lattice of spacing d, whatever its shape, to the
-/// sampling of its surface.
-pub fn convex_volume(points: &[Vec3], rho: f64) -> f64 {
-    type P = [f64; 3];
-    let sub = |a: P, b: P| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-    let dot = |a: P, b: P| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let cross = |a: P, b: P| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let p: Vec<P> = points
-        .iter()
-        .map(|v| [v.x as f64, v.y as f64, v.z as f64])
-        .collect();
-    let scale = p
-        .iter()
-        .map(|q| dot(q.map(f64::abs), [1.0; 3]))
-        .fold(0.0, f64::max);
-    let eps = 1e-9 * scale.max(1e-12);
-    // A first tetrahedron: the extreme point in x, the farthest from it, the farthest from
-    // their line, the farthest from their plane.
-    let far = |f: &dyn Fn(P) -> f64| {
-        (0..p.len())
-            .max_by(|&a, &b| f(p[a]).total_cmp(&f(p[b])))
-            .expect("points to hull")
-    };
-    let a = far(&|q| -q[0]);
-    let b = far(&|q| dot(sub(q, p[a]), sub(q, p[a])));
-    let ab = sub(p[b], p[a]);
-    let c = far(&|q| {
-        let n = cross(ab, sub(q, p[a]));
-        dot(n, n)
-    });
-    let n0 = cross(ab, sub(p[c], p[a]));
-    let d = far(&|q| dot(n0, sub(q, p[a])).abs());
-    let centre = [0, 1, 2].map(|k| (p[a][k] + p[b][k] + p[c][k] + p[d][k]) / 4.0);
-    let mut faces: Vec<[usize; 3]> = Vec::new();
-    let orient = |f: [usize; 3]| {
-        let n = cross(sub(p[f[1]], p[f[0]]), sub(p[f[2]], p[f[0]]));
-        if dot(n, sub(p[f[0]], centre)) < 0.0 {
-            [f[0], f[2], f[1]]
-        } else {
-            f
-        }
-    };
-    for f in [[a, b, c], [a, b, d], [a, c, d], [b, c, d]] {
-        faces.push(orient(f));
+/// Volume (m³) of the region filled by particles of spacing `d`, however their lattice is
+/// deformed. The region is where Σ_j d³ W(y − x_j) ≥ ½ (cubic spline, h = 2d), counted on a
+/// grid of d/4. That threshold alone misreads a deformed lattice: it reads a ball grown by
+/// 9.3 % as 6 %, since the sum thins at the surface with the spacing. So the count is divided by
+/// its own bias, what it reads per particle on the same region filled with a cubic lattice of the
+/// particles' mean spacing (V/N)^⅓, V iterated three times and the bias averaged over four
+/// offsets of that lattice.
+///
+/// On the d = 2 cm ball of the plasticity tests (checked there): identity +0.4 %, grown by
+/// 9.27 % → +9.2 %, squashed to half its height at constant volume −0.9 %, sheared by 0.5
+/// +0.6 %. The convex hull grown by d/2, the measure used before, read that squashed ball +6.3 %:
+/// the d/2 assumes layers d apart.
+pub fn occupied_volume(x: &[Vec3], d: Real) -> f64 {
+    let (mut lo, mut hi) = (Vec3::splat(Real::MAX), Vec3::splat(Real::MIN));
+    for p in x {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
     }
-    let normal = |f: &[usize; 3]| cross(sub(p[f[1]], p[f[0]]), sub(p[f[2]], p[f[0]]));
-    for i in 0..p.len() {
-        let visible: Vec<bool> = faces
-            .iter()
-            .map(|f| dot(normal(f), sub(p[i], p[f[0]])) > eps * (dot(normal(f), normal(f))).sqrt())
-            .collect();
-        if !visible.iter().any(|&v| v) {
-            continue;
+    let (lo, hi) = (lo - Vec3::splat(2.5 * d), hi + Vec3::splat(2.5 * d));
+    let raw = threshold_volume(x, d);
+    let mut volume = raw;
+    let offsets = [
+        Vec3::ZERO,
+        Vec3::new(0.5, 0.25, 0.75),
+        Vec3::new(0.25, 0.75, 0.5),
+        Vec3::new(0.75, 0.5, 0.25),
+    ];
+    for _ in 0..3 {
+        let spacing = (volume / x.len() as f64).cbrt() as Real;
+        let mut sum = 0.0;
+        for offset in offsets {
+            let base = lo + offset * spacing;
+            let (field, n) = splat(x, d, base - Vec3::splat(0.5 * spacing), hi, spacing);
+            let lattice: Vec<Vec3> = cells(n)
+                .filter(|&(c, _)| field[c] >= 0.5)
+                .map(|(_, ijk)| base + ijk * spacing)
+                .collect();
+            let bias =
+                threshold_volume(&lattice, d) / (lattice.len() as f64 * (spacing as f64).powi(3));
+            sum += raw / bias;
         }
-        // The horizon: edges of visible faces whose reverse belongs to no visible face.
-        let mut edges = std::collections::HashSet::new();
-        for (f, _) in faces.iter().zip(&visible).filter(|(_, &v)| v) {
-            for k in 0..3 {
-                edges.insert((f[k], f[(k + 1) % 3]));
+        volume = sum / offsets.len() as f64;
+    }
+    volume
+}
+
+/// The grid cells of `n`, as (flat index, cell coordinates).
+fn cells(n: [usize; 3]) -> impl Iterator<Item = (usize, Vec3)> {
+    (0..n[0] * n[1] * n[2]).map(move |c| {
+        let (i, j, l) = (c / (n[1] * n[2]), c / n[2] % n[1], c % n[2]);
+        (c, Vec3::new(i as Real, j as Real, l as Real))
+    })
+}
+
+/// Volume of {Σ_j d³ W(y − x_j) ≥ ½} on a grid of d/4 (`occupied_volume`'s uncorrected count).
+fn threshold_volume(x: &[Vec3], d: Real) -> f64 {
+    let (mut lo, mut hi) = (Vec3::splat(Real::MAX), Vec3::splat(Real::MIN));
+    for p in x {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    let s = 0.25 * d;
+    let (field, _) = splat(
+        x,
+        d,
+        lo - Vec3::splat(2.5 * d),
+        hi + Vec3::splat(2.5 * d),
+        s,
+    );
+    field.iter().filter(|&&f| f >= 0.5).count() as f64 * (s as f64).powi(3)
+}
+
+/// Σ_j d³ W(y − x_j) (cubic spline, h = 2d) at the cell centres lo + (i + ½) s of a grid that
+/// covers [lo, hi], and the grid's size.
+fn splat(x: &[Vec3], d: Real, lo: Vec3, hi: Vec3, s: Real) -> (Vec<Real>, [usize; 3]) {
+    use unisph::kernel::Kernel;
+    let k = unisph::kernel::CubicSpline::new(2.0 * d);
+    let m = ((hi - lo) / s).ceil();
+    let n = [m.x as usize, m.y as usize, m.z as usize];
+    let mut field = vec![0.0; n[0] * n[1] * n[2]];
+    let r = (2.0 * d / s).ceil() as i64 + 1;
+    for p in x {
+        let g = ((*p - lo) / s).floor();
+        let range = |a: usize, g: Real| (g as i64 - r).max(0)..=(g as i64 + r).min(n[a] as i64 - 1);
+        for i in range(0, g.x) {
+            for j in range(1, g.y) {
+                for l in range(2, g.z) {
+                    let y = lo + (Vec3::new(i as Real, j as Real, l as Real) + 0.5) * s;
+                    field[(i as usize * n[1] + j as usize) * n[2] + l as usize] +=
+                        d * d * d * k.value(y - *p);
+                }
             }
         }
-        let horizon: Vec<(usize, usize)> = edges
-            .iter()
-            .copied()
-            .filter(|&(u, v)| !edges.contains(&(v, u)))
-            .collect();
-        faces = faces
-            .into_iter()
-            .zip(visible)
-            .filter(|(_, v)| !v)
-            .map(|(f, _)| f)
-            .collect();
-        faces.extend(horizon.into_iter().map(|(u, v)| [u, v, i]));
     }
-    let (mut volume, mut area, mut curvature) = (0.0, 0.0, 0.0);
-    let mut by_edge = std::collections::HashMap::new();
-    for (k, f) in faces.iter().enumerate() {
-        let n = normal(f);
-        volume += dot(sub(p[f[0]], centre), n) / 6.0;
-        area += dot(n, n).sqrt() / 2.0;
-        for e in 0..3 {
-            by_edge.insert((f[e], f[(e + 1) % 3]), k);
-        }
-    }
-    for (&(u, v), &k) in &by_edge {
-        if u < v {
-            let other = by_edge[&(v, u)];
-            let (n1, n2) = (normal(&faces[k]), normal(&faces[other]));
-            let cos = dot(n1, n2) / (dot(n1, n1) * dot(n2, n2)).sqrt();
-            let length = dot(sub(p[v], p[u]), sub(p[v], p[u])).sqrt();
-            curvature += 0.5 * length * cos.clamp(-1.0, 1.0).acos();
-        }
-    }
-    volume + area * rho + curvature * rho * rho + 4.0 / 3.0 * std::f64::consts::PI * rho.powi(3)
+    (field, n)
 }
