@@ -50,8 +50,8 @@ fn mean_iterations(radius: f64, solver: &str, t_end: f64) -> (f64, usize) {
 
 // 3 600 and 30 000 particles over the first 0.1 s of the collapse. Relaxed Jacobi needs a
 // number of sweeps that grows with the square of the particles across the column (5.5 → 43.5
-// per step here over 0.1 s); CG one that grows with their count (12.7 → 22.0). The bar:
-// within 2× over 8× the particles.
+// per step here over 0.1 s); CG with its two-level preconditioner, to half the tolerance,
+// 15.6 → 23.3. The bar: within 2× over 8× the particles.
 #[test]
 fn cg_iterations_grow_less_than_twofold_over_eight_times_the_particles() {
     let t = 0.1;

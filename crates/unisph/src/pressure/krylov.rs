@@ -16,21 +16,33 @@
 //! the bound that are compressed outweigh the free gradient (Γ = 1), a steepest-descent step
 //! lets them in and CG restarts (the proportioning step of Dostál & Schöberl 2005's MPRGP). The
 //! solve stops when the Jacobi solver's error, the mean compression max(−g, 0) per material and
-//! per coupled phase, is within the tolerance, and so is the mean over-pressure max(g, 0) over
-//! rows with q > 0: the solution is the complementarity point to that tolerance, not merely a
-//! pressure that removes compression. That second test is what lets the solve start from near
-//! the full last pressure (`jacobi::correct_density`): Jacobi raises pressure only and must start
-//! from half of it, or an overshooting warm start passes and a resting column bounces. The full
-//! warm start carries the hydrostatic part over, so each step solves for the change alone; it is
-//! [`WARM`] = 0.8, not 1, so that the near-null mode of a fluid filling its box decays.
+//! per coupled phase, is within [`TOLERANCE_SHARE`] of the tolerance, and so is the mean
+//! over-pressure max(g, 0) over rows with q > 0: the solution is the complementarity point to
+//! that tolerance, not merely a pressure that removes compression. That second test is what lets
+//! the solve start from near the full last pressure (`jacobi::correct_density`): Jacobi raises
+//! pressure only and must start from half of it, or an overshooting warm start passes and a
+//! resting column bounces. The full warm start carries the hydrostatic part over, so each step
+//! solves for the change alone; it is [`WARM`] = 0.8, not 1, so that the near-null mode of a
+//! fluid filling its box decays.
 //!
-//! Measured with bench/scaling.sh (DFSPH, 0.01 %, 2 threads, first 0.05 s), density iterations
-//! per step, Jacobi → CG: 3 600 particles 2.5 → 7.1; 30 000: 31.3 → 18.4; 240 000: 76.2 (9 steps
-//! at the cap of 100) → 37.2 (none), 2 593 → 1 096 ms per step. Per iteration CG costs more at
-//! small N (two reductions and three streaming passes besides the two neighbour passes).
+//! The preconditioner is two-level: the diagonal 1/|L_ii| plus a coarse correction on
+//! aggregates of interior rows, one per cell of two support radii (`coarse.rs`), which removes
+//! the smooth part of the error that the diagonal leaves to many iterations, and fixes the
+//! uniform pressure level of a fluid with no free surface.
+//!
+//! Measured with bench/scaling.sh (DFSPH, 0.01 %, 2 threads, first 0.05 s): density iterations
+//! per step, ms per step in two runs; CG at half the tolerance, with the diagonal alone (one
+//! run) and with the coarse space:
+//!
+//! | particles | Jacobi | CG, diagonal | CG, two-level |
+//! |---|---|---|---|
+//! | 30 000 | 31.3; 120, 116 ms | 23.8; 105 ms | 18.3; 105, 87 ms |
+//! | 240 000 | 76.2 (9 steps at the cap); 2 212, 2 013 ms | 46.1; 1 213 ms | 30.7; 1 279, 1 017 ms |
+//!
 //! Not the default yet: under it a liquid filling a closed box at rest keeps currents of
-//! 2–3 cm/s (Jacobi: below the tests' bound), Weiler 2018's Poiseuille profile is off by 12 %
-//! and IISPH's resting column reads 2.4 % above hydrostatic (issue #19's note).
+//! 2 cm/s (Jacobi: below the tests' bound of 1 % of the CFL velocity) and a viscous block at
+//! rest 1.2 % (issue #19's notes); at 0.2 of the tolerance both pass, at 1.6× Jacobi's
+//! iterations at 30 000 particles.
 
 use rayon::prelude::*;
 
@@ -77,7 +89,7 @@ pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
     "solver",
     Solver::NAMES,
     "jacobi",
-    "Iteration of the pressure solves: `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid), or `cg`, projected conjugate gradients on the same system (iterations grow with their count; experimental: fluids filling a closed box keep currents of a few cm/s). Scenes with rigid bodies solve by Jacobi either way.",
+    "Iteration of the pressure solves: `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid), or `cg`, projected conjugate gradients on the same system with a two-level preconditioner, to half the tolerance (iterations grow far less: 18 → 31 from 30k to 240k particles where Jacobi's go 31 → 76; experimental: fluids filling a closed box keep currents of about 2 cm/s). Scenes with rigid bodies solve by Jacobi either way.",
 );
 
 /// Warm start of the CG density solve: this fraction of the last pressure. The full pressure
@@ -99,6 +111,8 @@ pub struct Krylov {
     g: Vec<Real>,
     /// Search direction and −L applied to it.
     d: Vec<Real>,
+    /// The preconditioned gradient, with the coarse space.
+    z: Vec<Real>,
     w: Vec<Real>,
     /// Solution over all rows.
     x: Vec<Real>,
@@ -115,7 +129,18 @@ pub struct Krylov {
     counted: Vec<bool>,
     /// Start of each coupled phase's rows.
     starts: Vec<usize>,
+    /// The two-level preconditioner's coarse space, when it is on.
+    coarse: Option<crate::pressure::coarse::Coarse>,
 }
+
+/// The share of the tolerance the CG solve stops at. With the coarse space at the full
+/// tolerance, its residual, spread less evenly than Jacobi's, let the toe of the Martin & Moyce
+/// dam break (`tests/implicit.rs`) run 13 % ahead at T = 0.84 (Jacobi 4.1 %); at ½ 7.8 %, at
+/// 0.2 4.6 %. The error reported is still against the tolerance itself.
+const TOLERANCE_SHARE: Real = 0.5;
+
+/// Side of the coarse space's aggregates, in support radii: about 64 particles each.
+const COARSE_CELL: Real = 2.0;
 
 /// Proportioning parameter Γ: let in rows at the bound when their chopped gradient outweighs
 /// the free one by more than Γ.
@@ -172,7 +197,24 @@ impl Krylov {
                 };
                 *d = self.inv_diag[i] * v
             });
+        if !chopped {
+            self.coarse_correct(&mut d);
+        }
         self.d = d;
+    }
+
+    /// z += Z E⁻¹ Zᵀ V φ on the free rows, when the coarse space is on.
+    fn coarse_correct(&mut self, z: &mut [Real]) {
+        if let Some(mut coarse) = self.coarse.take() {
+            let (x, inv_diag) = (&self.x, &self.inv_diag);
+            coarse.correct(
+                |i| x[i] > 0.0 && inv_diag[i] > 0.0,
+                &self.g,
+                &self.weight,
+                z,
+            );
+            self.coarse = Some(coarse);
+        }
     }
 
     /// x ← max(x − α d, 0), g ← g − α w (w = −L d); whether any row was clamped (g then
@@ -201,6 +243,29 @@ impl Krylov {
     /// d ← M φ − γ d with γ = ⟨M φ, w⟩_V / ⟨d, w⟩_V: conjugate to the last direction.
     fn conjugate(&mut self, dad: f64) {
         let n = self.x.len();
+        if self.coarse.is_some() {
+            // z = M φ with the coarse correction, kept in `z`.
+            let mut z = std::mem::take(&mut self.z);
+            z.clear();
+            z.extend((0..n).map(|i| self.inv_diag[i] * self.free(i)));
+            self.coarse_correct(&mut z);
+            let num = crate::parallel::sum(n, |i| (self.weight[i] * z[i] * self.w[i]) as f64);
+            let gamma = (num / dad) as Real;
+            let mut d = std::mem::take(&mut self.d);
+            d.par_iter_mut()
+                .with_min_len(CHUNK)
+                .enumerate()
+                .for_each(|(i, d)| {
+                    *d = if self.is_free(i) {
+                        z[i] - gamma * *d
+                    } else {
+                        0.0
+                    }
+                });
+            self.d = d;
+            self.z = z;
+            return;
+        }
         let num = crate::parallel::sum(n, |i| {
             (self.weight[i] * self.inv_diag[i] * self.free(i) * self.w[i]) as f64
         });
@@ -219,13 +284,15 @@ impl Krylov {
         self.d = d;
     }
 
-    /// Bytes per row: seven scalars, a group and a flag.
-    pub const BYTES_PER_ROW: usize = 7 * std::mem::size_of::<Real>() + 3;
+    /// Bytes per row: eight scalars, a group, a flag, and the row's aggregate and share of the
+    /// coarse operator (27 entries of 12 B per aggregate of about 64 rows).
+    pub const BYTES_PER_ROW: usize = 8 * std::mem::size_of::<Real>() + 3 + 4 + 6;
 
     pub fn bytes(&self) -> usize {
         let r = std::mem::size_of::<Real>();
         (self.g.capacity()
             + self.d.capacity()
+            + self.z.capacity()
             + self.w.capacity()
             + self.x.capacity()
             + self.weight.capacity()
@@ -234,6 +301,7 @@ impl Krylov {
             * r
             + self.group.capacity() * 2
             + self.counted.capacity()
+            + self.coarse.as_ref().map_or(0, |c| c.bytes())
     }
 }
 
@@ -369,6 +437,12 @@ impl PressureSystem {
         kr.x.par_iter_mut()
             .zip(kr.inv_diag.par_iter())
             .for_each(|(x, &m)| *x = if m > 0.0 { x.max(0.0) } else { 0.0 });
+        // The coarse space, once per build of the rows (DFSPH's two solves share it).
+        let mut coarse = kr.coarse.take().unwrap_or_default();
+        if coarse.stamp != self.builds {
+            coarse.build(self, ff, COARSE_CELL * ctx.support);
+        }
+        kr.coarse = Some(coarse);
         self.residual(ff, fb, &starts, couplings, &mut kr);
         // Applications of L after the first (as the Jacobi solver counts its updates).
         let mut iterations = 0u32;
@@ -378,7 +452,8 @@ impl PressureSystem {
         let (mut exact, mut fresh) = (true, true);
         kr.direction(false);
         loop {
-            let converged = error <= js.tolerance && over <= js.tolerance;
+            let target = TOLERANCE_SHARE * js.tolerance;
+            let converged = error <= target && over <= target;
             if converged && !exact {
                 // The recurred gradient does not know the clamps since it was evaluated: check.
                 self.residual(ff, fb, &starts, couplings, &mut kr);
@@ -605,5 +680,60 @@ mod tests {
             (ab - ba).abs() < 1e-4 * (ab.abs() + ba.abs()),
             "⟨a, L b⟩ = {ab}, ⟨L a, b⟩ = {ba}"
         );
+    }
+
+    // The coarse operator is the Galerkin one: E_IJ = ⟨z_I, −L z_J⟩_V for the aggregates'
+    // indicators, with the wall rows coupled (they are not in any aggregate).
+    #[test]
+    fn the_coarse_operator_is_the_operator_on_the_aggregates() {
+        let (p, k, d, b) = block_on_a_wall();
+        let f = Fixture::new(&p, &k, d, b, 2);
+        let ctx = f.ctx(1e-3);
+        let mut sys = PressureSystem::default();
+        let mut couplings: Couplings = vec![Box::new(LatticeWalls::default())];
+        sys.build(&ctx, &p, &mut couplings);
+        let v = vec![Vec3::ZERO; p.len()];
+        sys.begin_coupled(Solve::Density, &v, 1e-3, 0.0, &mut couplings);
+        let q = vec![0.0; p.len()];
+        let mut kr = Krylov::default();
+        sys.gather(&p.material, &q, 2, &mut couplings, &mut kr);
+        let total = kr.x.len();
+        let mut coarse = crate::pressure::coarse::Coarse::default();
+        // Cells of 2d: a few particles each, many aggregates, every pair of neighbours tested.
+        coarse.build(&sys, &f.neighbors, 2.0 * d);
+        let m = coarse.len();
+        assert!(m > 8, "{m} aggregates");
+        let indicator = |a: usize| -> Vec<Real> {
+            let mut z = vec![0.0; total];
+            for (i, &g) in coarse.agg.iter().enumerate() {
+                if g as usize == a {
+                    z[i] = 1.0;
+                }
+            }
+            z
+        };
+        let starts = kr.starts.clone();
+        let mut worst: f64 = 0.0;
+        let mut largest: f64 = 0.0;
+        for a in [0, 1, m / 2, m - 1] {
+            let za = indicator(a);
+            let mut la = vec![0.0; total];
+            sys.apply(
+                &f.neighbors,
+                &f.boundary_neighbors,
+                &za,
+                &mut la,
+                &starts,
+                &mut couplings,
+            );
+            for c in 0..m {
+                let exact = -dot(&kr.weight, &indicator(c), &la);
+                let e = coarse.entry(c, a);
+                largest = largest.max(exact.abs());
+                worst = worst.max((e - exact).abs());
+            }
+        }
+        assert!(largest > 0.0);
+        assert!(worst < 1e-4 * largest, "E off by {worst} of {largest}");
     }
 }

@@ -1,6 +1,7 @@
 //! Pressure solvers. Every dynamic particle of every phase takes part; phases with rows of their
 //! own join through [`PressureCoupling`].
 
+pub mod coarse;
 pub mod coupling;
 pub mod dfsph;
 pub mod iisph;

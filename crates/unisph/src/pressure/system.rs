@@ -43,16 +43,16 @@ use crate::{Real, Vec3};
 pub struct PressureSystem {
     /// V_j w'(r_ij)/r_ij for each dynamic pair, aligned with the neighbour list's indices:
     /// V_j ∇W_ij = (x_i − x_j) × this.
-    pair_grad: Vec<Real>,
+    pub(crate) pair_grad: Vec<Real>,
     /// Positions the pair terms were evaluated at.
     pub(crate) x: Vec<Vec3>,
     /// g_i = Σ_j V_j ∇W_ij + Σ_b V_b ∇W_ib.
-    grad_sum: Vec<Vec3>,
+    pub(crate) grad_sum: Vec<Vec3>,
     /// 1 / |L_ii|, the Jacobi preconditioner (METHODS' α_i with the multiphase weights); 0 where
     /// a particle has too few neighbours for its row to be meaningful.
     pub(crate) inv_diag: Vec<Real>,
     /// 1/ρ₀_i.
-    inv_rest_density: Vec<Real>,
+    pub(crate) inv_rest_density: Vec<Real>,
     /// V_i, the rows' weights in the inner product of the Krylov solver.
     pub(crate) volume: Vec<Real>,
     /// The Krylov solver's vectors.
@@ -72,6 +72,9 @@ pub struct PressureSystem {
     pub(crate) iterations: u32,
     /// Periodic axes of the positions in `x`.
     pub(crate) periodic: Periodic,
+    /// How many times the rows were built: the coarse space of the CG solve is rebuilt when
+    /// this moves.
+    pub(crate) builds: u64,
 }
 
 /// Pressure unknowns carried by boundary samples: what a coupled phase's rows exert on the fluid,
@@ -104,6 +107,7 @@ impl PressureSystem {
     /// Evaluate the pair terms, g_i and the diagonal for the current positions, then the
     /// coupled phases' rows.
     pub fn build(&mut self, ctx: &StepContext, p: &Particles, couplings: &mut Couplings) {
+        self.builds += 1;
         crate::with_kernel!(ctx.kernel, ctx.support, |k| {
             self.build_rows(k, ctx, p);
             self.build_boundary(k, ctx, p, couplings);

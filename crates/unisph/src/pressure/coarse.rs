@@ -1,0 +1,351 @@
+//! A coarse space for the CG pressure solve (issue #19): the rows of the solve grouped into
+//! aggregates, one per cell of side `cell` (two support radii: about 64 particles), and the
+//! Galerkin operator E = Zᵀ V A Z of A = −L on them, Z the aggregates' indicator vectors.
+//!
+//! E comes from one pass over the pairs: −⟨z, L y⟩_V = Σ_k m_k (G z)_k·(G y)_k (G the pressure
+//! acceleration, `system.rs`), and (G z_I)_k is nonzero only where k or a neighbour of k is in
+//! aggregate I. So each particle adds m_k a_I·a_J to E_IJ for the few aggregates I, J around
+//! it. The preconditioner of `krylov.rs` adds Z E⁻¹ Zᵀ V φ to its diagonal one: exact on the
+//! aggregates' piecewise constants, which hold the smooth, slowly converging part of the error,
+//! among them the uniform pressure level of a fluid that fills its box.
+
+use rayon::prelude::*;
+
+use crate::neighbors::NeighborList;
+use crate::parallel::CHUNK;
+use crate::periodic::{Open, PairVector};
+use crate::pressure::system::PressureSystem;
+use crate::{Real, Vec3};
+
+/// Fewest neighbours of a row in an aggregate: rows at the free surface, which the solve often
+/// holds at p = 0, are left to the diagonal preconditioner.
+const INTERIOR: u32 = crate::pressure::krylov::SURFACE_NEIGHBORS;
+
+/// No aggregate: the row is out of the solve or at the free surface.
+pub const NONE: u32 = u32::MAX;
+
+/// The aggregates, E in compressed rows, and the scratch of its solve.
+#[derive(Default, Clone)]
+pub struct Coarse {
+    /// Aggregate of each fluid row.
+    pub agg: Vec<u32>,
+    offsets: Vec<u32>,
+    cols: Vec<u32>,
+    vals: Vec<f64>,
+    inv_diag: Vec<f64>,
+    r: Vec<f64>,
+    y: Vec<f64>,
+    p: Vec<f64>,
+    ap: Vec<f64>,
+    res: Vec<f64>,
+    /// Inner iterations of the coarse solves since the last build.
+    pub inner: u64,
+    /// `PressureSystem::builds` when it was built (0: never).
+    pub stamp: u64,
+}
+
+/// Particles whose contributions are gathered in parallel before they are added to E.
+const BATCH: usize = 2 * CHUNK;
+
+/// Room in [`Local`]: with cells wider than the support a particle's neighbours span at most two
+/// per axis, 8 aggregates; more only across a periodic seam.
+const ROOM: usize = 8;
+
+/// The aggregates a particle's pressure acceleration depends on, (G z_I)_k for each, and its
+/// mass; `full` when they did not fit in the room (then they are gathered again into a `Vec`).
+#[derive(Clone, Copy)]
+struct Local {
+    entries: [(u32, Vec3); ROOM],
+    len: usize,
+    full: bool,
+    mass: f64,
+}
+
+impl Default for Local {
+    fn default() -> Self {
+        Self {
+            entries: [(NONE, Vec3::ZERO); ROOM],
+            len: 0,
+            full: false,
+            mass: 0.0,
+        }
+    }
+}
+
+impl Local {
+    #[inline]
+    fn add(&mut self, a: u32, v: Vec3) {
+        match self.entries[..self.len].iter_mut().find(|e| e.0 == a) {
+            Some(e) => e.1 += v,
+            None if self.len < ROOM => {
+                self.entries[self.len] = (a, v);
+                self.len += 1;
+            }
+            None => self.full = true,
+        }
+    }
+}
+
+/// Call `add(I, (G z_I)_k)` for particle k's own aggregate and each neighbour's (repeats
+/// included; rows in no aggregate left out); returns m_k = V_k ρ₀_k.
+fn gather(
+    sys: &PressureSystem,
+    ff: &NeighborList,
+    agg: &[u32],
+    k: usize,
+    mut add: impl FnMut(u32, Vec3),
+) -> f64 {
+    let inv_rho0 = sys.inv_rest_density[k];
+    if agg[k] != NONE {
+        add(agg[k], sys.grad_sum[k] * -inv_rho0);
+    }
+    let (s, e) = (ff.offsets[k] as usize, ff.offsets[k + 1] as usize);
+    let xk = sys.x[k];
+    for (&sc, &j) in sys.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
+        let j = j as usize;
+        if agg[j] == NONE {
+            continue;
+        }
+        let delta = if sys.periodic.any() {
+            sys.periodic.delta(xk, sys.x[j])
+        } else {
+            Open.delta(xk, sys.x[j])
+        };
+        add(agg[j], delta * (-sc * inv_rho0));
+    }
+    (sys.volume[k] / inv_rho0) as f64
+}
+
+/// Relative residual and iteration cap of the coarse solve.
+const INNER_TOLERANCE: f64 = 1e-3;
+const INNER_MAX: usize = 200;
+
+impl Coarse {
+    pub fn len(&self) -> usize {
+        self.inv_diag.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.inv_diag.is_empty()
+    }
+
+    /// Aggregate the interior rows of `sys` in the solve (1/|L_ii| > 0) by cells of side `cell`
+    /// and assemble E.
+    pub fn build(&mut self, sys: &PressureSystem, ff: &NeighborList, cell: Real) {
+        self.stamp = sys.builds;
+        let n = sys.x.len();
+        let mut ids: std::collections::HashMap<[i32; 3], u32> = Default::default();
+        self.agg.clear();
+        self.agg.extend((0..n).map(|i| {
+            if sys.inv_diag[i] > 0.0 && sys.neighbor_count[i] >= INTERIOR {
+                let c = (sys.x[i] / cell).floor();
+                let key = [c.x as i32, c.y as i32, c.z as i32];
+                let next = ids.len() as u32;
+                *ids.entry(key).or_insert(next)
+            } else {
+                NONE
+            }
+        }));
+        let m = ids.len();
+        let mut cells = vec![[0i32; 3]; m];
+        for (key, &a) in &ids {
+            cells[a as usize] = *key;
+        }
+        // E_ab in the slot of b's cell among the 27 around a's; pairs across a periodic seam,
+        // whose cells are not adjacent by index, in `far`.
+        let slot = |a: u32, b: u32| -> Option<usize> {
+            let (ca, cb) = (cells[a as usize], cells[b as usize]);
+            let d = [cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]];
+            d.iter()
+                .all(|v| v.abs() <= 1)
+                .then(|| ((d[0] + 1) * 9 + (d[1] + 1) * 3 + (d[2] + 1)) as usize)
+        };
+        let mut near = vec![[0.0f64; 27]; m];
+        let mut far: std::collections::BTreeMap<(u32, u32), f64> = Default::default();
+        // Each particle's (aggregate, (G z_I)_k) pairs, in parallel over a batch, then added to
+        // E in particle order (the sums do not depend on the thread count).
+        let agg = &self.agg;
+        let mut batch: Vec<Local> = Vec::new();
+        for start in (0..n).step_by(BATCH) {
+            let end = (start + BATCH).min(n);
+            batch.clear();
+            batch.par_extend(
+                (start..end)
+                    .into_par_iter()
+                    .with_min_len(CHUNK / 4)
+                    .map(|k| {
+                        let mut local = Local::default();
+                        local.mass = gather(sys, ff, agg, k, |a, v| local.add(a, v));
+                        local
+                    }),
+            );
+            let mut spill: Vec<(u32, Vec3)> = Vec::new();
+            for (k, local) in (start..end).zip(&batch) {
+                let entries = if local.full {
+                    spill.clear();
+                    gather(sys, ff, agg, k, |a, v| {
+                        match spill.iter_mut().find(|e| e.0 == a) {
+                            Some(e) => e.1 += v,
+                            None => spill.push((a, v)),
+                        }
+                    });
+                    &spill[..]
+                } else {
+                    &local.entries[..local.len]
+                };
+                for &(a, va) in entries {
+                    for &(b, vb) in entries {
+                        let v = local.mass * va.dot(vb) as f64;
+                        match slot(a, b) {
+                            Some(s) => near[a as usize][s] += v,
+                            None => *far.entry((a, b)).or_default() += v,
+                        }
+                    }
+                }
+            }
+        }
+        let mut rows: Vec<Vec<(u32, f64)>> = vec![Vec::new(); m];
+        for (a, row) in rows.iter_mut().enumerate() {
+            let c = cells[a];
+            for (s, &v) in near[a].iter().enumerate() {
+                if v != 0.0 {
+                    let key = [
+                        c[0] + s as i32 / 9 - 1,
+                        c[1] + s as i32 / 3 % 3 - 1,
+                        c[2] + s as i32 % 3 - 1,
+                    ];
+                    row.push((ids[&key], v));
+                }
+            }
+        }
+        for (&(a, b), &v) in &far {
+            rows[a as usize].push((b, v));
+        }
+        self.offsets.clear();
+        self.cols.clear();
+        self.vals.clear();
+        self.inv_diag.clear();
+        self.offsets.push(0);
+        for (a, row) in rows.iter_mut().enumerate() {
+            row.sort_by_key(|e| e.0);
+            let mut diag = 0.0;
+            for &(b, v) in row.iter() {
+                if b as usize == a {
+                    diag = v;
+                }
+                self.cols.push(b);
+                self.vals.push(v);
+            }
+            self.offsets.push(self.cols.len() as u32);
+            self.inv_diag
+                .push(if diag > 0.0 { 1.0 / diag } else { 0.0 });
+        }
+        for v in [
+            &mut self.r,
+            &mut self.y,
+            &mut self.p,
+            &mut self.ap,
+            &mut self.res,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+        self.inner = 0;
+    }
+
+    /// Heap bytes held.
+    pub fn bytes(&self) -> usize {
+        self.agg.capacity() * 4
+            + self.offsets.capacity() * 4
+            + self.cols.capacity() * 4
+            + (self.vals.capacity() + self.inv_diag.capacity()) * 8
+            + (self.r.capacity() + self.y.capacity() + self.p.capacity()) * 8
+            + (self.ap.capacity() + self.res.capacity()) * 8
+    }
+
+    /// E_ab (0 where a and b do not touch).
+    pub fn entry(&self, a: usize, b: usize) -> f64 {
+        let (s, e) = (self.offsets[a] as usize, self.offsets[a + 1] as usize);
+        (s..e)
+            .find(|&k| self.cols[k] as usize == b)
+            .map_or(0.0, |k| self.vals[k])
+    }
+
+    fn multiply(&self, x: &[f64], out: &mut [f64]) {
+        for (a, o) in out.iter_mut().enumerate() {
+            let (s, e) = (self.offsets[a] as usize, self.offsets[a + 1] as usize);
+            *o = self.cols[s..e]
+                .iter()
+                .zip(&self.vals[s..e])
+                .map(|(&b, &v)| v * x[b as usize])
+                .sum();
+        }
+    }
+
+    /// z_i += (E⁻¹ Zᵀ V φ)_{agg(i)} on the free rows, φ = `g` there, over the first
+    /// `agg.len()` rows.
+    pub fn correct(
+        &mut self,
+        free: impl Fn(usize) -> bool,
+        g: &[Real],
+        weight: &[Real],
+        z: &mut [Real],
+    ) {
+        let m = self.len();
+        if m == 0 {
+            return;
+        }
+        self.r.iter_mut().for_each(|r| *r = 0.0);
+        for (i, &a) in self.agg.iter().enumerate() {
+            if a != NONE && free(i) {
+                self.r[a as usize] += (weight[i] * g[i]) as f64;
+            }
+        }
+        // Jacobi-preconditioned CG on E y = r from y = 0.
+        let (mut r, mut y, mut p, mut ap, mut res) = (
+            std::mem::take(&mut self.r),
+            std::mem::take(&mut self.y),
+            std::mem::take(&mut self.p),
+            std::mem::take(&mut self.ap),
+            std::mem::take(&mut self.res),
+        );
+        y.iter_mut().for_each(|v| *v = 0.0);
+        res.copy_from_slice(&r);
+        let norm0 = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm0 > 0.0 {
+            for a in 0..m {
+                p[a] = self.inv_diag[a] * res[a];
+            }
+            let mut rz: f64 = (0..m).map(|a| res[a] * self.inv_diag[a] * res[a]).sum();
+            for _ in 0..INNER_MAX {
+                self.multiply(&p, &mut ap);
+                let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
+                if pap <= 0.0 {
+                    break;
+                }
+                let alpha = rz / pap;
+                for a in 0..m {
+                    y[a] += alpha * p[a];
+                    res[a] -= alpha * ap[a];
+                }
+                self.inner += 1;
+                if res.iter().map(|v| v * v).sum::<f64>().sqrt() <= INNER_TOLERANCE * norm0 {
+                    break;
+                }
+                let rz_next: f64 = (0..m).map(|a| res[a] * self.inv_diag[a] * res[a]).sum();
+                let beta = rz_next / rz;
+                rz = rz_next;
+                for a in 0..m {
+                    p[a] = self.inv_diag[a] * res[a] + beta * p[a];
+                }
+            }
+            for (i, &a) in self.agg.iter().enumerate() {
+                if a != NONE && free(i) {
+                    z[i] += y[a as usize] as Real;
+                }
+            }
+        }
+        r.iter_mut().for_each(|v| *v = 0.0);
+        (self.r, self.y, self.p, self.ap, self.res) = (r, y, p, ap, res);
+    }
+}
