@@ -628,10 +628,18 @@ mod tests {
             .collect()
     }
 
-    // CG needs −L self-adjoint in the volume-weighted inner product: ⟨a, L b⟩_V = ⟨L a, b⟩_V over
-    // the fluid rows and the wall rows together, across a density ratio of 3.
-    #[test]
-    fn operator_is_symmetric_in_the_volume_inner_product() {
+    /// A two-material block over a lattice wall, its pressure system built for a density solve
+    /// with the wall rows coupled, and the rows gathered.
+    struct OnAWall {
+        f: Fixture,
+        n: usize,
+        d: Real,
+        sys: PressureSystem,
+        couplings: Couplings,
+        kr: Krylov,
+    }
+
+    fn on_a_wall() -> OnAWall {
         let (p, k, d, b) = block_on_a_wall();
         let f = Fixture::new(&p, &k, d, b, 2);
         let ctx = f.ctx(1e-3);
@@ -644,8 +652,30 @@ mod tests {
         let q = vec![0.0; p.len()];
         let mut kr = Krylov::default();
         sys.gather(&p.material, &q, 2, &mut couplings, &mut kr);
+        OnAWall {
+            f,
+            n: p.len(),
+            d,
+            sys,
+            couplings,
+            kr,
+        }
+    }
+
+    // CG needs −L self-adjoint in the volume-weighted inner product: ⟨a, L b⟩_V = ⟨L a, b⟩_V over
+    // the fluid rows and the wall rows together, across a density ratio of 3.
+    #[test]
+    fn operator_is_symmetric_in_the_volume_inner_product() {
+        let OnAWall {
+            f,
+            n,
+            mut sys,
+            mut couplings,
+            kr,
+            ..
+        } = on_a_wall();
         let total = kr.x.len();
-        assert!(total > p.len() + 50, "wall rows take part: {total}");
+        assert!(total > n + 50, "wall rows take part: {total}");
         // Rows out of the solve (inv_diag 0) are zero in both vectors.
         let mask = |v: Vec<Real>| -> Vec<Real> {
             v.iter()
@@ -686,17 +716,14 @@ mod tests {
     // indicators, with the wall rows coupled (they are not in any aggregate).
     #[test]
     fn the_coarse_operator_is_the_operator_on_the_aggregates() {
-        let (p, k, d, b) = block_on_a_wall();
-        let f = Fixture::new(&p, &k, d, b, 2);
-        let ctx = f.ctx(1e-3);
-        let mut sys = PressureSystem::default();
-        let mut couplings: Couplings = vec![Box::new(LatticeWalls::default())];
-        sys.build(&ctx, &p, &mut couplings);
-        let v = vec![Vec3::ZERO; p.len()];
-        sys.begin_coupled(Solve::Density, &v, 1e-3, 0.0, &mut couplings);
-        let q = vec![0.0; p.len()];
-        let mut kr = Krylov::default();
-        sys.gather(&p.material, &q, 2, &mut couplings, &mut kr);
+        let OnAWall {
+            f,
+            d,
+            mut sys,
+            mut couplings,
+            kr,
+            ..
+        } = on_a_wall();
         let total = kr.x.len();
         let mut coarse = crate::pressure::coarse::Coarse::default();
         // Cells of 2d: a few particles each, many aggregates, every pair of neighbours tested.
