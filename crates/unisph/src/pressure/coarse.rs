@@ -38,8 +38,6 @@ pub struct Coarse {
     p: Vec<f64>,
     ap: Vec<f64>,
     res: Vec<f64>,
-    /// Inner iterations of the coarse solves since the last build.
-    pub inner: u64,
     /// `PressureSystem::builds` when it was built (0: never).
     pub stamp: u64,
 }
@@ -250,7 +248,6 @@ impl Coarse {
             v.clear();
             v.resize(m, 0.0);
         }
-        self.inner = 0;
     }
 
     /// Heap bytes held.
@@ -328,7 +325,6 @@ impl Coarse {
                     y[a] += alpha * p[a];
                     res[a] -= alpha * ap[a];
                 }
-                self.inner += 1;
                 if res.iter().map(|v| v * v).sum::<f64>().sqrt() <= INNER_TOLERANCE * norm0 {
                     break;
                 }

@@ -129,8 +129,8 @@ pub struct Krylov {
     counted: Vec<bool>,
     /// Start of each coupled phase's rows.
     starts: Vec<usize>,
-    /// The two-level preconditioner's coarse space, when it is on.
-    coarse: Option<crate::pressure::coarse::Coarse>,
+    /// The two-level preconditioner's coarse space.
+    coarse: crate::pressure::coarse::Coarse,
 }
 
 /// The share of the tolerance the CG solve stops at. With the coarse space at the full
@@ -203,18 +203,15 @@ impl Krylov {
         self.d = d;
     }
 
-    /// z += Z E⁻¹ Zᵀ V φ on the free rows, when the coarse space is on.
+    /// z += Z E⁻¹ Zᵀ V φ on the free rows.
     fn coarse_correct(&mut self, z: &mut [Real]) {
-        if let Some(mut coarse) = self.coarse.take() {
-            let (x, inv_diag) = (&self.x, &self.inv_diag);
-            coarse.correct(
-                |i| x[i] > 0.0 && inv_diag[i] > 0.0,
-                &self.g,
-                &self.weight,
-                z,
-            );
-            self.coarse = Some(coarse);
-        }
+        let (x, inv_diag) = (&self.x, &self.inv_diag);
+        self.coarse.correct(
+            |i| x[i] > 0.0 && inv_diag[i] > 0.0,
+            &self.g,
+            &self.weight,
+            z,
+        );
     }
 
     /// x ← max(x − α d, 0), g ← g − α w (w = −L d); whether any row was clamped (g then
@@ -243,32 +240,12 @@ impl Krylov {
     /// d ← M φ − γ d with γ = ⟨M φ, w⟩_V / ⟨d, w⟩_V: conjugate to the last direction.
     fn conjugate(&mut self, dad: f64) {
         let n = self.x.len();
-        if self.coarse.is_some() {
-            // z = M φ with the coarse correction, kept in `z`.
-            let mut z = std::mem::take(&mut self.z);
-            z.clear();
-            z.extend((0..n).map(|i| self.inv_diag[i] * self.free(i)));
-            self.coarse_correct(&mut z);
-            let num = crate::parallel::sum(n, |i| (self.weight[i] * z[i] * self.w[i]) as f64);
-            let gamma = (num / dad) as Real;
-            let mut d = std::mem::take(&mut self.d);
-            d.par_iter_mut()
-                .with_min_len(CHUNK)
-                .enumerate()
-                .for_each(|(i, d)| {
-                    *d = if self.is_free(i) {
-                        z[i] - gamma * *d
-                    } else {
-                        0.0
-                    }
-                });
-            self.d = d;
-            self.z = z;
-            return;
-        }
-        let num = crate::parallel::sum(n, |i| {
-            (self.weight[i] * self.inv_diag[i] * self.free(i) * self.w[i]) as f64
-        });
+        // z = M φ, the coarse correction included.
+        let mut z = std::mem::take(&mut self.z);
+        z.clear();
+        z.extend((0..n).map(|i| self.inv_diag[i] * self.free(i)));
+        self.coarse_correct(&mut z);
+        let num = crate::parallel::sum(n, |i| (self.weight[i] * z[i] * self.w[i]) as f64);
         let gamma = (num / dad) as Real;
         let mut d = std::mem::take(&mut self.d);
         d.par_iter_mut()
@@ -276,12 +253,13 @@ impl Krylov {
             .enumerate()
             .for_each(|(i, d)| {
                 *d = if self.is_free(i) {
-                    self.inv_diag[i] * self.g[i] - gamma * *d
+                    z[i] - gamma * *d
                 } else {
                     0.0
                 }
             });
         self.d = d;
+        self.z = z;
     }
 
     /// Bytes per row: eight scalars, a group, a flag, and the row's aggregate and share of the
@@ -301,7 +279,7 @@ impl Krylov {
             * r
             + self.group.capacity() * 2
             + self.counted.capacity()
-            + self.coarse.as_ref().map_or(0, |c| c.bytes())
+            + self.coarse.bytes()
     }
 }
 
@@ -438,11 +416,9 @@ impl PressureSystem {
             .zip(kr.inv_diag.par_iter())
             .for_each(|(x, &m)| *x = if m > 0.0 { x.max(0.0) } else { 0.0 });
         // The coarse space, once per build of the rows (DFSPH's two solves share it).
-        let mut coarse = kr.coarse.take().unwrap_or_default();
-        if coarse.stamp != self.builds {
-            coarse.build(self, ff, COARSE_CELL * ctx.support);
+        if kr.coarse.stamp != self.builds {
+            kr.coarse.build(self, ff, COARSE_CELL * ctx.support);
         }
-        kr.coarse = Some(coarse);
         self.residual(ff, fb, &starts, couplings, &mut kr);
         // Applications of L after the first (as the Jacobi solver counts its updates).
         let mut iterations = 0u32;
@@ -666,14 +642,8 @@ mod tests {
     // the fluid rows and the wall rows together, across a density ratio of 3.
     #[test]
     fn operator_is_symmetric_in_the_volume_inner_product() {
-        let OnAWall {
-            f,
-            n,
-            mut sys,
-            mut couplings,
-            kr,
-            ..
-        } = on_a_wall();
+        let w = on_a_wall();
+        let (f, n, mut sys, mut couplings, kr) = (w.f, w.n, w.sys, w.couplings, w.kr);
         let total = kr.x.len();
         assert!(total > n + 50, "wall rows take part: {total}");
         // Rows out of the solve (inv_diag 0) are zero in both vectors.
@@ -716,14 +686,8 @@ mod tests {
     // indicators, with the wall rows coupled (they are not in any aggregate).
     #[test]
     fn the_coarse_operator_is_the_operator_on_the_aggregates() {
-        let OnAWall {
-            f,
-            d,
-            mut sys,
-            mut couplings,
-            kr,
-            ..
-        } = on_a_wall();
+        let w = on_a_wall();
+        let (f, d, mut sys, mut couplings, kr) = (w.f, w.d, w.sys, w.couplings, w.kr);
         let total = kr.x.len();
         let mut coarse = crate::pressure::coarse::Coarse::default();
         // Cells of 2d: a few particles each, many aggregates, every pair of neighbours tested.
