@@ -11,8 +11,9 @@ use unisph::field::FieldValues;
 use unisph::{Real, World};
 
 const METHODS: [&str; 2] = ["dfsph", "iisph"];
-/// DFSPH with the CG solver, spliced into the scenes' `"method": "{method}"`.
-const CG_DFSPH: &str = r#"dfsph", "solver": "cg"#;
+/// DFSPH with the papers' Jacobi solver (CG is the default), spliced into the scenes'
+/// `"method": "{method}"`.
+const JACOBI_DFSPH: &str = r#"dfsph", "solver": "jacobi"#;
 
 /// Largest density error and iteration count seen over a run.
 #[derive(Default, Debug)]
@@ -376,10 +377,11 @@ fn dfsph_dam_break_front_follows_martin_moyce() {
     surge_front(METHODS[0]);
 }
 
-// The CG solver (issue #19) on the same dam break: the method block gains `"solver": "cg"`.
+// The papers' Jacobi solver, kept by name beside the default CG (issue #19), on the same dam
+// break: the method block gains `"solver": "jacobi"`.
 #[test]
-fn dfsph_cg_dam_break_front_follows_martin_moyce() {
-    surge_front(CG_DFSPH);
+fn dfsph_jacobi_dam_break_front_follows_martin_moyce() {
+    surge_front(JACOBI_DFSPH);
 }
 
 #[test]

@@ -369,7 +369,9 @@ fn surface_at(w: &World, x: f64, z: f64) -> f64 {
 
 /// A 0.32 × 0.2 × 0.32 m pool (d = 2 cm) after 1.5 s, with or without a sphere of radius 8 cm
 /// and density 3000 kg/m³ dropped in at its centre; the mean surface height near the four
-/// corners, and the world.
+/// corners, and the world. Both pools solve by Jacobi: a scene with a rigid body solves by
+/// Jacobi whatever its `solver` says, so the pool without the sphere must stand at the same
+/// surface offset (under the default CG it stands 0.2 mm higher: 1 % of the rise).
 fn pool_with_sphere(sphere: bool) -> (f64, World) {
     let body = if sphere {
         r#", { "type": "rigid_sphere", "center": [0.16, 0.3, 0.16], "radius": 0.08, "density": 3000 }"#
@@ -378,7 +380,7 @@ fn pool_with_sphere(sphere: bool) -> (f64, World) {
     };
     let mut w = common::scene(&format!(
         r#"{{
-  "simulation": {{ "particle_radius": 0.01, "end_time": 2, "pressure": {{ "method": "dfsph" }} }},
+  "simulation": {{ "particle_radius": 0.01, "end_time": 2, "pressure": {{ "method": "dfsph", "solver": "jacobi" }} }},
   "materials": {{ "water": {{ "density": 1000, "viscosity": {{ "method": "standard", "dynamic_viscosity": 1 }} }} }},
   "objects": [
     {{ "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.32, 0.2, 0.32] }},

@@ -1,5 +1,5 @@
-//! Projected conjugate gradients on the pressure system (issue #19): `solver: "cg"` for DFSPH's
-//! two solves and for IISPH, beside relaxed Jacobi (`jacobi.rs`, the default).
+//! Projected conjugate gradients on the pressure system (issue #19): `solver: "cg"`, the default
+//! of DFSPH's two solves and of IISPH, beside relaxed Jacobi (`jacobi.rs`, the papers' solver).
 //!
 //! The operator of `system.rs` is L = D G with G = −M⁻¹ Jᵀ V and D = J, J the Jacobian of the
 //! constraints ρ̃ (fluid rows and the rows of coupled phases alike), M the masses and V the rest
@@ -19,11 +19,15 @@
 //! per coupled phase, is within [`TOLERANCE_SHARE`] of the tolerance, and so is the mean
 //! over-pressure max(g, 0) over rows with q > 0: the solution is the complementarity point to
 //! that tolerance, not merely a pressure that removes compression. That second test is what lets
-//! the solve start from near the full last pressure (`jacobi::correct_density`): Jacobi raises
-//! pressure only and must start from half of it, or an overshooting warm start passes and a
-//! resting column bounces. The full warm start carries the hydrostatic part over, so each step
-//! solves for the change alone; it is [`WARM`] = 0.8, not 1, so that the near-null mode of a
-//! fluid filling its box decays.
+//! the solve start from the full last pressure (`jacobi::correct_density`, [`WARM`]): Jacobi
+//! raises pressure only and must start from half of it, or an overshooting warm start passes and
+//! a resting column bounces. The full warm start carries the hydrostatic part over, so each step
+//! solves for the change alone.
+//!
+//! Once CG has converged, one relaxed Jacobi sweep x ← max(x − ω g / |L_ii|, 0) (ω = ½,
+//! [`SMOOTHING`]) and a fresh residual end the solve: CG leaves its residual less evenly spread
+//! than Jacobi does, and what it leaves at single rows kicked single particles of a liquid filling
+//! a closed box at rest to 2.2 % of the CFL velocity (after the sweep 0.10 %; Jacobi 0.73 %).
 //!
 //! The preconditioner is two-level: the diagonal 1/|L_ii| plus a coarse correction on
 //! aggregates of interior rows, one per cell of two support radii (`coarse.rs`), which removes
@@ -39,10 +43,9 @@
 //! | 30 000 | 31.3; 120, 116 ms | 23.8; 105 ms | 18.3; 105, 87 ms |
 //! | 240 000 | 76.2 (9 steps at the cap); 2 212, 2 013 ms | 46.1; 1 213 ms | 30.7; 1 279, 1 017 ms |
 //!
-//! Not the default yet: under it a liquid filling a closed box at rest keeps currents of
-//! 2 cm/s (Jacobi: below the tests' bound of 1 % of the CFL velocity) and a viscous block at
-//! rest 1.2 % (issue #19's notes); at 0.2 of the tolerance both pass, at 1.6× Jacobi's
-//! iterations at 30 000 particles.
+//! With the closing sweep and the full warm start (the default since): 16.1 iterations and
+//! 89.7 ms per step at 30 000 particles, 30.6 and 1 092 ms at 240 000 (Jacobi in the same run
+//! 31.3 and 121.7 ms, 76.2 and 2 214 ms).
 
 use rayon::prelude::*;
 
@@ -59,9 +62,9 @@ use crate::Real;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Solver {
     /// Relaxed Jacobi (`jacobi.rs`): the papers' solvers.
-    #[default]
     Jacobi,
     /// Projected conjugate gradients (this file).
+    #[default]
     Cg,
 }
 
@@ -88,17 +91,20 @@ impl Solver {
 pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
     "solver",
     Solver::NAMES,
-    "jacobi",
-    "Iteration of the pressure solves: `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid), or `cg`, projected conjugate gradients on the same system with a two-level preconditioner, to half the tolerance (iterations grow far less: 18 → 31 from 30k to 240k particles where Jacobi's go 31 → 76; experimental: fluids filling a closed box keep currents of about 2 cm/s). Scenes with rigid bodies solve by Jacobi either way.",
+    "cg",
+    "Iteration of the pressure solves: `cg`, projected conjugate gradients on the paper's system with a two-level preconditioner, to half the tolerance (its iterations grow little with resolution: 16 → 31 from 30k to 240k particles on the dam break), or `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid: 31 → 76). Scenes with rigid bodies solve by Jacobi either way.",
 );
 
-/// Warm start of the CG density solve: this fraction of the last pressure. The full pressure
-/// carries the hydrostatic part over, but nothing then damps the near-null mode of a fluid that
-/// fills its container (a uniform pressure that moves no particle): a periodic channel between
-/// plates blew up at step 18 with 0.95. At 0.8 the 30 000-particle dam break needs 22.0
-/// iterations per step over its first 0.1 s (20.6 at 1.0; 25.6 at ½ without the over-pressure
-/// test, which left a resting column 8 % below hydrostatic).
-pub const WARM: Real = 0.8;
+/// Warm start of the CG density solve: this fraction of the last pressure. Below 1 the solve
+/// must rebuild the rest of a column's weight every step, and stops once the compression that
+/// the shortfall leaves is within the tolerance: at 0.8 a resting DFSPH column read 3 % below
+/// ρ₀ g (H − y) (`tests/implicit.rs`, bound 2 %), at 1 it reads 1.6 %. Before the coarse space
+/// fixed the uniform level of a fluid filling its container (a near-null mode), 0.95 let a
+/// periodic channel between plates blow up; with it the channel tests hold at 1.
+pub const WARM: Real = 1.0;
+
+/// Relaxation of the Jacobi sweep that ends a CG solve.
+const SMOOTHING: Real = 0.5;
 
 /// Fewest neighbours of a row that is not at the free surface: DFSPH's rule (METHODS.md §6.5).
 pub const SURFACE_NEIGHBORS: u32 = crate::pressure::dfsph::MIN_DIVERGENCE_NEIGHBORS;
@@ -212,6 +218,21 @@ impl Krylov {
             &self.weight,
             z,
         );
+    }
+
+    /// The closing sweep: x ← max(x − ω g / |L_ii|, 0) on the rows of the solve (g is stale
+    /// after it).
+    fn smooth(&mut self) {
+        self.x
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .zip(self.g.par_iter())
+            .zip(self.inv_diag.par_iter())
+            .for_each(|((x, &g), &m)| {
+                if m > 0.0 {
+                    *x = (*x - SMOOTHING * m * g).max(0.0);
+                }
+            });
     }
 
     /// x ← max(x − α d, 0), g ← g − α w (w = −L d); whether any row was clamped (g then
@@ -426,12 +447,20 @@ impl PressureSystem {
         // Whether `kr.g` is exactly s − L x (no clamp since it was evaluated), and whether
         // `self.accel` is G x.
         let (mut exact, mut fresh) = (true, true);
+        // Whether the closing sweep was made (once per solve).
+        let mut smoothed = false;
         kr.direction(false);
         loop {
             let target = TOLERANCE_SHARE * js.tolerance;
             let converged = error <= target && over <= target;
-            if converged && !exact {
-                // The recurred gradient does not know the clamps since it was evaluated: check.
+            let done = converged && iterations >= js.min_iterations;
+            if (converged && !exact) || (done && !smoothed) {
+                // The recurred gradient does not know the clamps since it was evaluated, or the
+                // sweep changed x: evaluate it, and go on from there if it no longer passes.
+                if done && exact {
+                    kr.smooth();
+                    smoothed = true;
+                }
                 self.residual(ff, fb, &starts, couplings, &mut kr);
                 iterations += 1;
                 (exact, fresh) = (true, true);
@@ -439,7 +468,7 @@ impl PressureSystem {
                 kr.direction(false);
                 continue;
             }
-            if (converged && iterations >= js.min_iterations) || iterations >= js.max_iterations {
+            if done || iterations >= js.max_iterations {
                 break;
             }
             let (free, chopped) = kr.gradient_norms();
