@@ -15,7 +15,7 @@
 # unisph realises a slightly larger mean compression than SPlisHSPlasH (its solve stops on the
 # linearised error; the realised one is measured after the nonlinear position update).
 #
-# --solver sets unisph's pressure-solve iteration (default: the scene's, relaxed Jacobi).
+# --solver sets unisph's pressure-solve iteration (default: the scene's, projected CG).
 # --bin runs another unisph binary (a build of another commit, to compare two builds).
 # Makes bench/.venv with pysplishsplash on first use. Prints, for each code: particles, steps,
 # wall seconds, ms per step, µs per particle-step, seconds per simulated second; then the ratio

@@ -24,10 +24,11 @@
 //! a resting column bounces. The full warm start carries the hydrostatic part over, so each step
 //! solves for the change alone.
 //!
-//! Once CG has converged, one relaxed Jacobi sweep x ← max(x − ω g / |L_ii|, 0) (ω = ½,
-//! [`SMOOTHING`]) and a fresh residual end the solve: CG leaves its residual less evenly spread
-//! than Jacobi does, and what it leaves at single rows kicked single particles of a liquid filling
-//! a closed box at rest to 2.2 % of the CFL velocity (after the sweep 0.10 %; Jacobi 0.73 %).
+//! Once CG has converged (or reached its cap), one relaxed Jacobi sweep
+//! x ← max(x − ω g / |L_ii|, 0) (ω = 0.6, [`SMOOTHING`]) and a fresh residual end the solve: CG
+//! leaves its residual less evenly spread than Jacobi does, and what it leaves at single rows
+//! kicked single particles of a liquid filling a closed box at rest to 2.2 % of the CFL velocity
+//! (after the sweep 0.12 %; Jacobi 0.73 %).
 //!
 //! The preconditioner is two-level: the diagonal 1/|L_ii| plus a coarse correction on
 //! aggregates of interior rows, one per cell of two support radii (`coarse.rs`), which removes
@@ -43,9 +44,8 @@
 //! | 30 000 | 31.3; 120, 116 ms | 23.8; 105 ms | 18.3; 105, 87 ms |
 //! | 240 000 | 76.2 (9 steps at the cap); 2 212, 2 013 ms | 46.1; 1 213 ms | 30.7; 1 279, 1 017 ms |
 //!
-//! With the closing sweep and the full warm start (the default since): 16.1 iterations and
-//! 89.7 ms per step at 30 000 particles, 30.6 and 1 092 ms at 240 000 (Jacobi in the same run
-//! 31.3 and 121.7 ms, 76.2 and 2 214 ms).
+//! With the closing sweep and the full warm start (the default since), issue #19's notes have
+//! the numbers.
 
 use rayon::prelude::*;
 
@@ -92,7 +92,7 @@ pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
     "solver",
     Solver::NAMES,
     "cg",
-    "Iteration of the pressure solves: `cg`, projected conjugate gradients on the paper's system with a two-level preconditioner, to half the tolerance (its iterations grow little with resolution: 16 → 31 from 30k to 240k particles on the dam break), or `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid: 31 → 76). Scenes with rigid bodies solve by Jacobi either way.",
+    "Iteration of the pressure solves: `cg`, projected conjugate gradients on the paper's system with a two-level preconditioner, to half the tolerance (its iterations grow little with resolution: 18 → 32 from 30k to 240k particles on the dam break), or `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid: 31 → 76). Scenes with rigid bodies solve by Jacobi either way.",
 );
 
 /// Warm start of the CG density solve: this fraction of the last pressure. Below 1 the solve
@@ -103,8 +103,12 @@ pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
 /// periodic channel between plates blow up; with it the channel tests hold at 1.
 pub const WARM: Real = 1.0;
 
-/// Relaxation of the Jacobi sweep that ends a CG solve.
-const SMOOTHING: Real = 0.5;
+/// Relaxation of the Jacobi sweep that ends a CG solve. The resting-fluid tests move with it:
+/// fastest particle of a Takahashi 2015 block at rest (`tests/viscosity.rs`, bound 1 % of the CFL
+/// velocity) 1.01 % at ω = 0.4, 0.96 % at 0.5, 0.74 % at 0.6, 0.67 % at 0.7 (Jacobi 0.40 %);
+/// IISPH's resting column (`tests/implicit.rs`, bound 2 %) 1.9 %, 1.0 %, 2.5 % at 0.5, 0.6, 0.7.
+/// Two sweeps at ½ did as well as one at 0.6, for one more application of L per solve.
+const SMOOTHING: Real = 0.6;
 
 /// Fewest neighbours of a row that is not at the free surface: DFSPH's rule (METHODS.md §6.5).
 pub const SURFACE_NEIGHBORS: u32 = crate::pressure::dfsph::MIN_DIVERGENCE_NEIGHBORS;
@@ -444,26 +448,18 @@ impl PressureSystem {
         // Applications of L after the first (as the Jacobi solver counts its updates).
         let mut iterations = 0u32;
         let (mut error, mut over) = kr.errors();
-        // Whether `kr.g` is exactly s − L x (no clamp since it was evaluated), and whether
-        // `self.accel` is G x.
-        let (mut exact, mut fresh) = (true, true);
-        // Whether the closing sweep was made (once per solve).
-        let mut smoothed = false;
+        // Whether `kr.g` is exactly s − L x (no clamp since it was evaluated).
+        let mut exact = true;
         kr.direction(false);
         loop {
             let target = TOLERANCE_SHARE * js.tolerance;
             let converged = error <= target && over <= target;
             let done = converged && iterations >= js.min_iterations;
-            if (converged && !exact) || (done && !smoothed) {
-                // The recurred gradient does not know the clamps since it was evaluated, or the
-                // sweep changed x: evaluate it, and go on from there if it no longer passes.
-                if done && exact {
-                    kr.smooth();
-                    smoothed = true;
-                }
+            if converged && !exact {
+                // The recurred gradient does not know the clamps since it was evaluated: check.
                 self.residual(ff, fb, &starts, couplings, &mut kr);
                 iterations += 1;
-                (exact, fresh) = (true, true);
+                exact = true;
                 (error, over) = kr.errors();
                 kr.direction(false);
                 continue;
@@ -488,7 +484,6 @@ impl PressureSystem {
             w.par_iter_mut().for_each(|w| *w = -*w);
             kr.w = w;
             iterations += 1;
-            fresh = false;
             let dad = dot(&kr.weight, &kr.d, &kr.w);
             if dad <= 0.0 {
                 break;
@@ -503,15 +498,17 @@ impl PressureSystem {
             (error, over) = kr.errors();
         }
         if !exact {
-            // The cap stopped an iterate that clamped rows: the error of what is returned needs
-            // the true residual.
+            // The cap stopped an iterate that clamped rows: the sweep needs the true residual.
             self.residual(ff, fb, &starts, couplings, &mut kr);
-            (error, _) = kr.errors();
-        } else if !fresh {
-            let x = std::mem::take(&mut kr.x);
-            self.apply_gradient(ff, fb, &x, &starts, couplings);
-            kr.x = x;
+            iterations += 1;
         }
+        // The closing sweep, at the cap too (a periodic channel whose first three density solves
+        // stop there: Poiseuille profile 2.5 % from the parabola, 5.7 % when those three went
+        // without it), and the error of what it leaves; its residual leaves G x in `accel`.
+        kr.smooth();
+        self.residual(ff, fb, &starts, couplings, &mut kr);
+        iterations += 1;
+        (error, _) = kr.errors();
         q.copy_from_slice(&kr.x[..n]);
         let (x, samples) = (&kr.x, &mut self.boundary.q);
         each_linear(couplings, &self.coupled, |k, rows| {
