@@ -308,6 +308,9 @@ impl Dfsph {
             max_iterations: self.divergence_max_iterations,
             omega: self.omega,
             one_sided: true,
+            // The divergence solve goes without: its error only sets how much of the density
+            // solve's work is done ahead, and the resting tests did not move with it.
+            closing_sweep: false,
         };
         let report = sys.solve_with(self.solver, ctx, &p.material, &mut q, js, couplings);
         sys.end_coupled(ctx, &p.mass, &q, 1.0, couplings);
@@ -334,6 +337,7 @@ impl Dfsph {
                 max_iterations: self.max_iterations,
                 omega: self.omega,
                 one_sided: true,
+                closing_sweep: true,
             },
             warm: if self.warm_start { WARM_DENSITY } else { 0.0 },
             // Every row warm-started: starting only the compressed ones (SPlisHSPlasH's rule, as

@@ -187,6 +187,7 @@ impl PressureSolver for Iisph {
                 max_iterations: self.max_iterations,
                 omega: self.omega,
                 one_sided: false,
+                closing_sweep: true,
             },
             warm: if self.warm_start { 0.5 } else { 0.0 },
             // Only rows that the prediction compresses start from the last pressure (the others

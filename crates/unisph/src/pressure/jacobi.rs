@@ -35,6 +35,8 @@ pub struct JacobiSettings {
     /// Raise pressure only where the fluid is compressed (q ← q − ω min(r, 0)/|L_ii|), as
     /// SPlisHSPlasH's DFSPH does, instead of the two-sided relaxed update clamped at zero.
     pub one_sided: bool,
+    /// Under CG, end with the relaxed Jacobi sweep of `krylov.rs` (the density solves).
+    pub closing_sweep: bool,
 }
 
 /// Where the constant-density source counts compression only.

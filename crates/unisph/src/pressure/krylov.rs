@@ -448,8 +448,9 @@ impl PressureSystem {
         // Applications of L after the first (as the Jacobi solver counts its updates).
         let mut iterations = 0u32;
         let (mut error, mut over) = kr.errors();
-        // Whether `kr.g` is exactly s − L x (no clamp since it was evaluated).
-        let mut exact = true;
+        // Whether `kr.g` is exactly s − L x (no clamp since it was evaluated), and whether
+        // `self.accel` is G x.
+        let (mut exact, mut fresh) = (true, true);
         kr.direction(false);
         loop {
             let target = TOLERANCE_SHARE * js.tolerance;
@@ -459,7 +460,7 @@ impl PressureSystem {
                 // The recurred gradient does not know the clamps since it was evaluated: check.
                 self.residual(ff, fb, &starts, couplings, &mut kr);
                 iterations += 1;
-                exact = true;
+                (exact, fresh) = (true, true);
                 (error, over) = kr.errors();
                 kr.direction(false);
                 continue;
@@ -479,6 +480,7 @@ impl PressureSystem {
             }
             let (d, mut w) = (std::mem::take(&mut kr.d), std::mem::take(&mut kr.w));
             self.apply(ff, fb, &d, &mut w, &starts, couplings);
+            fresh = false;
             kr.d = d;
             // w = −L d.
             w.par_iter_mut().for_each(|w| *w = -*w);
@@ -497,18 +499,29 @@ impl PressureSystem {
             }
             (error, over) = kr.errors();
         }
-        if !exact {
-            // The cap stopped an iterate that clamped rows: the sweep needs the true residual.
+        if js.closing_sweep {
+            // The closing sweep, at the cap too (a periodic channel whose first three density
+            // solves stop there read 5.7 % from the Poiseuille parabola when those three went
+            // without it at ω = ½, 2.0 % with it), from the true residual; the error reported is that of
+            // what it leaves, and the last residual leaves G x in `accel`.
+            if !exact {
+                self.residual(ff, fb, &starts, couplings, &mut kr);
+                iterations += 1;
+            }
+            kr.smooth();
             self.residual(ff, fb, &starts, couplings, &mut kr);
             iterations += 1;
+            (error, _) = kr.errors();
+        } else if !exact {
+            // The cap stopped an iterate that clamped rows: the error of what is returned needs
+            // the true residual.
+            self.residual(ff, fb, &starts, couplings, &mut kr);
+            (error, _) = kr.errors();
+        } else if !fresh {
+            let x = std::mem::take(&mut kr.x);
+            self.apply_gradient(ff, fb, &x, &starts, couplings);
+            kr.x = x;
         }
-        // The closing sweep, at the cap too (a periodic channel whose first three density solves
-        // stop there: Poiseuille profile 2.5 % from the parabola, 5.7 % when those three went
-        // without it), and the error of what it leaves; its residual leaves G x in `accel`.
-        kr.smooth();
-        self.residual(ff, fb, &starts, couplings, &mut kr);
-        iterations += 1;
-        (error, _) = kr.errors();
         q.copy_from_slice(&kr.x[..n]);
         let (x, samples) = (&kr.x, &mut self.boundary.q);
         each_linear(couplings, &self.coupled, |k, rows| {
