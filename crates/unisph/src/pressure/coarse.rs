@@ -27,8 +27,10 @@ pub const NONE: u32 = u32::MAX;
 /// The aggregates, E in compressed rows, and the scratch of its solve.
 #[derive(Default, Clone)]
 pub struct Coarse {
-    /// Aggregate of each fluid row.
+    /// Aggregate of each fluid row, and the rows of each aggregate (from `member_start[a]`).
     pub agg: Vec<u32>,
+    member_start: Vec<u32>,
+    member: Vec<u32>,
     offsets: Vec<u32>,
     cols: Vec<u32>,
     vals: Vec<f64>,
@@ -42,35 +44,95 @@ pub struct Coarse {
     pub stamp: u64,
 }
 
-/// Particles whose contributions are gathered in parallel before they are added to E.
-const BATCH: usize = 2 * CHUNK;
+/// Rows per piece of E's parallel assembly: a piece of Morton-ordered rows touches a few dozen
+/// aggregates.
+const PIECE: usize = CHUNK;
 
-/// Room in [`Local`]: with cells wider than the support a particle's neighbours span at most two
+/// One piece's sums: the aggregates it touched, E's 27 slots around each, pairs across a
+/// periodic seam apart.
+#[derive(Default)]
+struct Piece {
+    aggs: Vec<u32>,
+    near: Vec<[f64; 27]>,
+    far: Vec<((u32, u32), f64)>,
+}
+
+impl Piece {
+    /// Index of aggregate `a` among the piece's (added if new).
+    fn index(&mut self, a: u32) -> usize {
+        match self.aggs.iter().rposition(|&b| b == a) {
+            Some(k) => k,
+            None => {
+                self.aggs.push(a);
+                self.near.push([0.0; 27]);
+                self.aggs.len() - 1
+            }
+        }
+    }
+
+    /// E_ab += v, `at` the piece's index of a.
+    #[inline]
+    fn add(
+        &mut self,
+        at: usize,
+        a: u32,
+        b: u32,
+        v: f64,
+        slot: &impl Fn(u32, u32) -> Option<usize>,
+    ) {
+        match slot(a, b) {
+            Some(s) => self.near[at][s] += v,
+            None => self.far.push(((a, b), v)),
+        }
+    }
+}
+
+/// Cells to aggregates, with a multiplicative hash: std's SipHash took most of the time of
+/// numbering the aggregates.
+type CellMap = std::collections::HashMap<[i32; 3], u32, std::hash::BuildHasherDefault<CellHash>>;
+
+#[derive(Default)]
+struct CellHash(u64);
+
+impl std::hash::Hasher for CellHash {
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes.chunks(4) {
+            let mut word = [0u8; 4];
+            word[..b.len()].copy_from_slice(b);
+            self.0 = (self.0.rotate_left(21) ^ u32::from_le_bytes(word) as u64)
+                .wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        }
+    }
+
+    fn finish(&self) -> u64 {
+        self.0 ^ (self.0 >> 29)
+    }
+}
+
+/// Room in [`Room`]: with cells wider than the support a particle's neighbours span at most two
 /// per axis, 8 aggregates; more only across a periodic seam.
 const ROOM: usize = 8;
 
-/// The aggregates a particle's pressure acceleration depends on, (G z_I)_k for each, and its
-/// mass; `full` when they did not fit in the room (then they are gathered again into a `Vec`).
+/// The aggregates a particle's pressure acceleration depends on and (G z_I)_k for each; `full`
+/// when they did not fit in the room (then they are gathered again into a `Vec`).
 #[derive(Clone, Copy)]
-struct Local {
+struct Room {
     entries: [(u32, Vec3); ROOM],
     len: usize,
     full: bool,
-    mass: f64,
 }
 
-impl Default for Local {
+impl Default for Room {
     fn default() -> Self {
         Self {
             entries: [(NONE, Vec3::ZERO); ROOM],
             len: 0,
             full: false,
-            mass: 0.0,
         }
     }
 }
 
-impl Local {
+impl Room {
     #[inline]
     fn add(&mut self, a: u32, v: Vec3) {
         match self.entries[..self.len].iter_mut().find(|e| e.0 == a) {
@@ -118,6 +180,9 @@ fn gather(
 const INNER_TOLERANCE: f64 = 1e-3;
 const INNER_MAX: usize = 200;
 
+/// Aggregates from which E's product runs in parallel (240 000 particles make about 3 700).
+const PARALLEL_ROWS: usize = 2048;
+
 impl Coarse {
     pub fn len(&self) -> usize {
         self.inv_diag.len()
@@ -132,14 +197,25 @@ impl Coarse {
     pub fn build(&mut self, sys: &PressureSystem, ff: &NeighborList, cell: Real) {
         self.stamp = sys.builds;
         let n = sys.x.len();
-        let mut ids: std::collections::HashMap<[i32; 3], u32> = Default::default();
+        // Aggregates numbered in the order of their first row. Rows come in the neighbour
+        // grid's Morton order, so most follow a row of the same cell: the last cell is checked
+        // before the map.
+        let mut ids: CellMap = Default::default();
+        let mut last: Option<([i32; 3], u32)> = None;
         self.agg.clear();
         self.agg.extend((0..n).map(|i| {
             if sys.inv_diag[i] > 0.0 && sys.neighbor_count[i] >= INTERIOR {
                 let c = (sys.x[i] / cell).floor();
                 let key = [c.x as i32, c.y as i32, c.z as i32];
-                let next = ids.len() as u32;
-                *ids.entry(key).or_insert(next)
+                match last {
+                    Some((k, a)) if k == key => a,
+                    _ => {
+                        let next = ids.len() as u32;
+                        let a = *ids.entry(key).or_insert(next);
+                        last = Some((key, a));
+                        a
+                    }
+                }
             } else {
                 NONE
             }
@@ -149,6 +225,7 @@ impl Coarse {
         for (key, &a) in &ids {
             cells[a as usize] = *key;
         }
+        self.members(m);
         // E_ab in the slot of b's cell among the 27 around a's; pairs across a periodic seam,
         // whose cells are not adjacent by index, in `far`.
         let slot = |a: u32, b: u32| -> Option<usize> {
@@ -158,50 +235,60 @@ impl Coarse {
                 .all(|v| v.abs() <= 1)
                 .then(|| ((d[0] + 1) * 9 + (d[1] + 1) * 3 + (d[2] + 1)) as usize)
         };
-        let mut near = vec![[0.0f64; 27]; m];
-        let mut far: std::collections::BTreeMap<(u32, u32), f64> = Default::default();
-        // Each particle's (aggregate, (G z_I)_k) pairs, in parallel over a batch, then added to
-        // E in particle order (the sums do not depend on the thread count).
+        // Each piece of rows sums its particles' terms over the aggregates it touches, in
+        // parallel; the pieces are then added in order (the sums do not depend on the thread
+        // count).
         let agg = &self.agg;
-        let mut batch: Vec<Local> = Vec::new();
-        for start in (0..n).step_by(BATCH) {
-            let end = (start + BATCH).min(n);
-            batch.clear();
-            batch.par_extend(
-                (start..end)
-                    .into_par_iter()
-                    .with_min_len(CHUNK / 4)
-                    .map(|k| {
-                        let mut local = Local::default();
-                        local.mass = gather(sys, ff, agg, k, |a, v| local.add(a, v));
-                        local
-                    }),
-            );
-            let mut spill: Vec<(u32, Vec3)> = Vec::new();
-            for (k, local) in (start..end).zip(&batch) {
-                let entries = if local.full {
-                    spill.clear();
-                    gather(sys, ff, agg, k, |a, v| {
-                        match spill.iter_mut().find(|e| e.0 == a) {
-                            Some(e) => e.1 += v,
-                            None => spill.push((a, v)),
-                        }
-                    });
-                    &spill[..]
-                } else {
-                    &local.entries[..local.len]
-                };
-                for &(a, va) in entries {
-                    for &(b, vb) in entries {
-                        let v = local.mass * va.dot(vb) as f64;
-                        match slot(a, b) {
-                            Some(s) => near[a as usize][s] += v,
-                            None => *far.entry((a, b)).or_default() += v,
+        let pieces: Vec<Piece> = (0..n.div_ceil(PIECE))
+            .into_par_iter()
+            .map(|p| {
+                let mut piece = Piece::default();
+                let mut spill: Vec<(u32, Vec3)> = Vec::new();
+                let mut local: Vec<usize> = Vec::with_capacity(ROOM);
+                for k in p * PIECE..((p + 1) * PIECE).min(n) {
+                    let mut room = Room::default();
+                    let mass = gather(sys, ff, agg, k, |a, v| room.add(a, v));
+                    let entries = if room.full {
+                        spill.clear();
+                        gather(sys, ff, agg, k, |a, v| {
+                            match spill.iter_mut().find(|e| e.0 == a) {
+                                Some(e) => e.1 += v,
+                                None => spill.push((a, v)),
+                            }
+                        });
+                        &spill[..]
+                    } else {
+                        &room.entries[..room.len]
+                    };
+                    local.clear();
+                    local.extend(entries.iter().map(|&(a, _)| piece.index(a)));
+                    // E is symmetric: each pair of the particle's aggregates once.
+                    for (x, &(a, va)) in entries.iter().enumerate() {
+                        for (y, &(b, vb)) in entries.iter().enumerate().skip(x) {
+                            let v = mass * va.dot(vb) as f64;
+                            piece.add(local[x], a, b, v, &slot);
+                            if y != x {
+                                piece.add(local[y], b, a, v, &slot);
+                            }
                         }
                     }
                 }
+                piece
+            })
+            .collect();
+        let mut near = vec![[0.0f64; 27]; m];
+        let mut far: std::collections::BTreeMap<(u32, u32), f64> = Default::default();
+        for piece in &pieces {
+            for (&a, sums) in piece.aggs.iter().zip(&piece.near) {
+                for (t, &v) in near[a as usize].iter_mut().zip(sums) {
+                    *t += v;
+                }
+            }
+            for &(key, v) in &piece.far {
+                *far.entry(key).or_default() += v;
             }
         }
+        drop(pieces);
         let mut rows: Vec<Vec<(u32, f64)>> = vec![Vec::new(); m];
         for (a, row) in rows.iter_mut().enumerate() {
             let c = cells[a];
@@ -250,9 +337,33 @@ impl Coarse {
         }
     }
 
+    /// The rows of each of the `m` aggregates, in ascending order (a counting sort of `agg`).
+    fn members(&mut self, m: usize) {
+        self.member_start.clear();
+        self.member_start.resize(m + 1, 0);
+        for &a in &self.agg {
+            if a != NONE {
+                self.member_start[a as usize + 1] += 1;
+            }
+        }
+        for a in 0..m {
+            self.member_start[a + 1] += self.member_start[a];
+        }
+        let mut next = self.member_start[..m].to_vec();
+        self.member.clear();
+        self.member.resize(self.member_start[m] as usize, 0);
+        for (i, &a) in self.agg.iter().enumerate() {
+            if a != NONE {
+                let slot = &mut next[a as usize];
+                self.member[*slot as usize] = i as u32;
+                *slot += 1;
+            }
+        }
+    }
+
     /// Heap bytes held.
     pub fn bytes(&self) -> usize {
-        self.agg.capacity() * 4
+        (self.agg.capacity() + self.member.capacity() + self.member_start.capacity()) * 4
             + self.offsets.capacity() * 4
             + self.cols.capacity() * 4
             + (self.vals.capacity() + self.inv_diag.capacity()) * 8
@@ -269,37 +380,50 @@ impl Coarse {
     }
 
     fn multiply(&self, x: &[f64], out: &mut [f64]) {
-        for (a, o) in out.iter_mut().enumerate() {
+        let row = |(a, o): (usize, &mut f64)| {
             let (s, e) = (self.offsets[a] as usize, self.offsets[a + 1] as usize);
             *o = self.cols[s..e]
                 .iter()
                 .zip(&self.vals[s..e])
                 .map(|(&b, &v)| v * x[b as usize])
                 .sum();
+        };
+        // Rows are independent: in parallel once there are enough of them.
+        if out.len() >= PARALLEL_ROWS {
+            out.par_iter_mut()
+                .enumerate()
+                .with_min_len(PARALLEL_ROWS / 8)
+                .for_each(row);
+        } else {
+            out.iter_mut().enumerate().for_each(row);
         }
     }
 
-    /// z_i += (E⁻¹ Zᵀ V φ)_{agg(i)} on the free rows, φ = `g` there, over the first
-    /// `agg.len()` rows.
-    pub fn correct(
-        &mut self,
-        free: impl Fn(usize) -> bool,
-        g: &[Real],
-        weight: &[Real],
-        z: &mut [Real],
-    ) {
+    /// y = E⁻¹ Zᵀ V φ (to [`INNER_TOLERANCE`]), φ = `g` on the free rows: the coarse
+    /// correction, which [`Coarse::value`] then reads per row.
+    pub fn solve(&mut self, free: impl Fn(usize) -> bool + Sync, g: &[Real], weight: &[Real]) {
         let m = self.len();
         if m == 0 {
             return;
         }
-        self.r.iter_mut().for_each(|r| *r = 0.0);
-        for (i, &a) in self.agg.iter().enumerate() {
-            if a != NONE && free(i) {
-                self.r[a as usize] += (weight[i] * g[i]) as f64;
-            }
-        }
+        let (start, member) = (&self.member_start, &self.member);
+        self.r
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(64)
+            .for_each(|(a, r)| {
+                let rows = &member[start[a] as usize..start[a + 1] as usize];
+                let mut sum = 0.0;
+                for &i in rows {
+                    let i = i as usize;
+                    if free(i) {
+                        sum += (weight[i] * g[i]) as f64;
+                    }
+                }
+                *r = sum;
+            });
         // Jacobi-preconditioned CG on E y = r from y = 0.
-        let (mut r, mut y, mut p, mut ap, mut res) = (
+        let (r, mut y, mut p, mut ap, mut res) = (
             std::mem::take(&mut self.r),
             std::mem::take(&mut self.y),
             std::mem::take(&mut self.p),
@@ -335,13 +459,17 @@ impl Coarse {
                     p[a] = self.inv_diag[a] * res[a] + beta * p[a];
                 }
             }
-            for (i, &a) in self.agg.iter().enumerate() {
-                if a != NONE && free(i) {
-                    z[i] += y[a as usize] as Real;
-                }
-            }
         }
-        r.iter_mut().for_each(|v| *v = 0.0);
         (self.r, self.y, self.p, self.ap, self.res) = (r, y, p, ap, res);
+    }
+
+    /// The last [`Coarse::solve`]'s correction at fluid row `i` (its aggregate's y; 0 for rows
+    /// in no aggregate and rows past the fluid's).
+    #[inline]
+    pub fn value(&self, i: usize) -> Real {
+        match self.agg.get(i) {
+            Some(&a) if a != NONE => self.y[a as usize] as Real,
+            _ => 0.0,
+        }
     }
 }

@@ -156,20 +156,18 @@ const COARSE_CELL: Real = 2.0;
 /// the free one by more than Γ.
 const GAMMA: f64 = 1.0;
 
+/// What a pass over the rows measures: the largest mean compression and over-pressure over the
+/// error groups (see [`Krylov::sweep`]) and the norms ⟨φ, M φ⟩_V, ⟨β, M β⟩_V of the free and
+/// the chopped gradient.
+#[derive(Clone, Copy, Default)]
+struct Stats {
+    error: Real,
+    over: Real,
+    free: f64,
+    chopped: f64,
+}
+
 impl Krylov {
-    fn is_free(&self, i: usize) -> bool {
-        self.x[i] > 0.0 && self.inv_diag[i] > 0.0
-    }
-
-    /// φ_i = g_i on free rows.
-    fn free(&self, i: usize) -> Real {
-        if self.is_free(i) {
-            self.g[i]
-        } else {
-            0.0
-        }
-    }
-
     /// β_i = min(g_i, 0) on rows of the solve at the bound.
     fn chopped(&self, i: usize) -> Real {
         if self.inv_diag[i] > 0.0 && self.x[i] <= 0.0 {
@@ -179,49 +177,148 @@ impl Krylov {
         }
     }
 
-    /// ⟨φ, M φ⟩_V and ⟨β, M β⟩_V.
-    fn gradient_norms(&self) -> (f64, f64) {
-        let n = self.x.len();
-        let f = crate::parallel::sum(n, |i| {
-            let v = self.free(i);
-            (self.weight[i] * self.inv_diag[i] * v * v) as f64
-        });
-        let c = crate::parallel::sum(n, |i| {
-            let v = self.chopped(i);
-            (self.weight[i] * self.inv_diag[i] * v * v) as f64
-        });
-        (f, c)
+    /// One pass over the rows: with `alpha`, first the step x ← max(x − α d, 0), g ← g − α w
+    /// (w = −L d); then z = M φ (the diagonal part of the preconditioner, φ_i = g_i on the free
+    /// rows), the errors and the gradient norms of [`Stats`]. The errors are the Jacobi
+    /// solver's: per group (a fluid material, or a coupled phase after them), the mean
+    /// compression max(−g, 0) over the rows that count, and the mean over-pressure max(g, 0)
+    /// over those with x > 0. Returns whether the step clamped a row (g then misses the clamp).
+    /// Sums are combined in chunk order.
+    fn sweep(&mut self, alpha: Option<Real>) -> (Stats, bool) {
+        let groups = self.counts.len();
+        let (d, w, inv_diag, weight) = (&self.d, &self.w, &self.inv_diag, &self.weight);
+        let (group, counted) = (&self.group, &self.counted);
+        let partial: Vec<(Vec<f64>, bool)> = self
+            .x
+            .par_chunks_mut(CHUNK)
+            .zip(self.g.par_chunks_mut(CHUNK))
+            .zip(self.z.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, ((x, g), z))| {
+                // Free and chopped norms, then compression and over-pressure per group.
+                let mut e = vec![0.0f64; 2 + 2 * groups];
+                let mut clamped = false;
+                for k in 0..x.len() {
+                    let i = c * CHUNK + k;
+                    if let Some(alpha) = alpha {
+                        let next = x[k] - alpha * d[i];
+                        g[k] -= alpha * w[i];
+                        x[k] = next.max(0.0);
+                        clamped |= next < 0.0;
+                    }
+                    let (xi, gi, m) = (x[k], g[k], inv_diag[i]);
+                    let (phi, beta) = match (m > 0.0, xi > 0.0) {
+                        (true, true) => (gi, 0.0),
+                        (true, false) => (0.0, gi.min(0.0)),
+                        (false, _) => (0.0, 0.0),
+                    };
+                    z[k] = m * phi;
+                    e[0] += (weight[i] * m * phi * phi) as f64;
+                    e[1] += (weight[i] * m * beta * beta) as f64;
+                    if counted[i] {
+                        let gr = group[i] as usize;
+                        e[2 + gr] += (-gi).max(0.0) as f64;
+                        if xi > 0.0 {
+                            e[2 + groups + gr] += gi.max(0.0) as f64;
+                        }
+                    }
+                }
+                (e, clamped)
+            })
+            .collect();
+        let mut totals = vec![0.0f64; 2 + 2 * groups];
+        let mut clamped = false;
+        for (e, c) in &partial {
+            for (t, v) in totals.iter_mut().zip(e) {
+                *t += v;
+            }
+            clamped |= c;
+        }
+        let worst = |t: &[f64]| {
+            t.iter()
+                .zip(&self.counts)
+                .filter(|(_, &c)| c > 0)
+                .map(|(t, &c)| (t / c as f64) as Real)
+                .fold(0.0, Real::max)
+        };
+        let stats = Stats {
+            error: worst(&totals[2..2 + groups]),
+            over: worst(&totals[2 + groups..]),
+            free: totals[0],
+            chopped: totals[1],
+        };
+        (stats, clamped)
     }
 
-    /// d = M φ (`chopped`: d = M β).
-    fn direction(&mut self, chopped: bool) {
+    /// d = M β, the steepest descent of the chopped gradient (proportioning).
+    fn chopped_direction(&mut self) {
         let mut d = std::mem::take(&mut self.d);
         d.par_iter_mut()
             .with_min_len(CHUNK)
             .enumerate()
-            .for_each(|(i, d)| {
-                let v = if chopped {
-                    self.chopped(i)
-                } else {
-                    self.free(i)
-                };
-                *d = self.inv_diag[i] * v
-            });
-        if !chopped {
-            self.coarse_correct(&mut d);
-        }
+            .for_each(|(i, d)| *d = self.inv_diag[i] * self.chopped(i));
         self.d = d;
     }
 
-    /// z += Z E⁻¹ Zᵀ V φ on the free rows.
-    fn coarse_correct(&mut self, z: &mut [Real]) {
+    /// The coarse solve for the current φ.
+    fn coarse_solve(&mut self) {
         let (x, inv_diag) = (&self.x, &self.inv_diag);
-        self.coarse.correct(
-            |i| x[i] > 0.0 && inv_diag[i] > 0.0,
-            &self.g,
-            &self.weight,
-            z,
-        );
+        self.coarse
+            .solve(|i| x[i] > 0.0 && inv_diag[i] > 0.0, &self.g, &self.weight);
+    }
+
+    /// d = M φ with the coarse correction (z from the last [`Krylov::sweep`]): a fresh start.
+    fn restart(&mut self) {
+        self.coarse_solve();
+        let coarse = &self.coarse;
+        let (x, inv_diag) = (&self.x, &self.inv_diag);
+        self.z
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, z)| {
+                if x[i] > 0.0 && inv_diag[i] > 0.0 {
+                    *z += coarse.value(i);
+                }
+            });
+        std::mem::swap(&mut self.z, &mut self.d);
+    }
+
+    /// d ← M φ − γ d with γ = ⟨M φ, w⟩_V / ⟨d, w⟩_V: conjugate to the last direction (z from
+    /// the last [`Krylov::sweep`]; the coarse correction added here).
+    fn conjugate(&mut self, dad: f64) {
+        self.coarse_solve();
+        let coarse = &self.coarse;
+        let (x, inv_diag, weight, w) = (&self.x, &self.inv_diag, &self.weight, &self.w);
+        let partial: Vec<f64> = self
+            .z
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, z)| {
+                let mut num = 0.0f64;
+                for (k, z) in z.iter_mut().enumerate() {
+                    let i = c * CHUNK + k;
+                    if x[i] > 0.0 && inv_diag[i] > 0.0 {
+                        *z += coarse.value(i);
+                    }
+                    num += (weight[i] * *z * w[i]) as f64;
+                }
+                num
+            })
+            .collect();
+        let gamma = (partial.iter().sum::<f64>() / dad) as Real;
+        let z = &self.z;
+        self.d
+            .par_iter_mut()
+            .with_min_len(CHUNK)
+            .enumerate()
+            .for_each(|(i, d)| {
+                *d = if x[i] > 0.0 && inv_diag[i] > 0.0 {
+                    z[i] - gamma * *d
+                } else {
+                    0.0
+                }
+            });
     }
 
     /// The closing sweep: x ← max(x − ω g / |L_ii|, 0) on the rows of the solve (g is stale
@@ -239,52 +336,27 @@ impl Krylov {
             });
     }
 
-    /// x ← max(x − α d, 0), g ← g − α w (w = −L d); whether any row was clamped (g then
-    /// misses the clamp).
-    fn step(&mut self, alpha: Real) -> bool {
-        let (d, w) = (&self.d, &self.w);
-        self.x
-            .par_iter_mut()
-            .zip(self.g.par_iter_mut())
+    /// w ← −w (w = L d on entry), and ⟨d, w⟩_V, ⟨g, d⟩_V.
+    fn negate_and_dots(&mut self) -> (f64, f64) {
+        let (weight, d, g) = (&self.weight, &self.d, &self.g);
+        let partial: Vec<(f64, f64)> = self
+            .w
+            .par_chunks_mut(CHUNK)
             .enumerate()
-            .with_min_len(CHUNK)
-            .map(|(i, (x, g))| {
-                let next = *x - alpha * d[i];
-                *g -= alpha * w[i];
-                *x = next.max(0.0);
-                next < 0.0
-            })
-            .reduce(|| false, |a, b| a || b)
-    }
-
-    /// Compression and over-pressure (see `group_error`).
-    fn errors(&self) -> (Real, Real) {
-        group_error(&self.g, &self.x, &self.group, &self.counts, &self.counted)
-    }
-
-    /// d ← M φ − γ d with γ = ⟨M φ, w⟩_V / ⟨d, w⟩_V: conjugate to the last direction.
-    fn conjugate(&mut self, dad: f64) {
-        let n = self.x.len();
-        // z = M φ, the coarse correction included.
-        let mut z = std::mem::take(&mut self.z);
-        z.clear();
-        z.extend((0..n).map(|i| self.inv_diag[i] * self.free(i)));
-        self.coarse_correct(&mut z);
-        let num = crate::parallel::sum(n, |i| (self.weight[i] * z[i] * self.w[i]) as f64);
-        let gamma = (num / dad) as Real;
-        let mut d = std::mem::take(&mut self.d);
-        d.par_iter_mut()
-            .with_min_len(CHUNK)
-            .enumerate()
-            .for_each(|(i, d)| {
-                *d = if self.is_free(i) {
-                    z[i] - gamma * *d
-                } else {
-                    0.0
+            .map(|(c, w)| {
+                let (mut dad, mut gd) = (0.0f64, 0.0f64);
+                for (k, w) in w.iter_mut().enumerate() {
+                    let i = c * CHUNK + k;
+                    *w = -*w;
+                    dad += (weight[i] * d[i] * *w) as f64;
+                    gd += (weight[i] * g[i] * d[i]) as f64;
                 }
-            });
-        self.d = d;
-        self.z = z;
+                (dad, gd)
+            })
+            .collect();
+        partial
+            .iter()
+            .fold((0.0, 0.0), |(a, b), &(c, d)| (a + c, b + d))
     }
 
     /// Bytes per row: eight scalars, a group, a flag, and the row's aggregate and share of the
@@ -308,50 +380,6 @@ impl Krylov {
     }
 }
 
-/// Mean compression max(−g, 0) and mean over-pressure (max(g, 0) where x > 0) per group (over the
-/// rows that count), the largest of each over the groups.
-fn group_error(
-    r: &[Real],
-    x: &[Real],
-    group: &[u16],
-    counts: &[usize],
-    counted: &[bool],
-) -> (Real, Real) {
-    let groups = counts.len();
-    let partial: Vec<Vec<f64>> = r
-        .par_chunks(CHUNK)
-        .enumerate()
-        .map(|(c, rows)| {
-            let mut e = vec![0.0f64; 2 * groups];
-            for (k, &ri) in rows.iter().enumerate() {
-                let i = c * CHUNK + k;
-                if counted[i] {
-                    let g = group[i] as usize;
-                    e[g] += (-ri).max(0.0) as f64;
-                    if x[i] > 0.0 {
-                        e[groups + g] += ri.max(0.0) as f64;
-                    }
-                }
-            }
-            e
-        })
-        .collect();
-    let mut totals = vec![0.0f64; 2 * groups];
-    for e in &partial {
-        for (t, v) in totals.iter_mut().zip(e) {
-            *t += v;
-        }
-    }
-    let worst = |t: &[f64]| {
-        t.iter()
-            .zip(counts)
-            .filter(|(_, &c)| c > 0)
-            .map(|(t, &c)| (t / c as f64) as Real)
-            .fold(0.0, Real::max)
-    };
-    (worst(&totals[..groups]), worst(&totals[groups..]))
-}
-
 /// Call `f(k, rows)` for the k-th coupled phase in the current solve (`coupled`), in order.
 fn each_linear(
     couplings: &mut Couplings,
@@ -365,6 +393,7 @@ fn each_linear(
 }
 
 /// Σ weight_i a_i b_i in a fixed order.
+#[cfg(test)]
 fn dot(weight: &[Real], a: &[Real], b: &[Real]) -> f64 {
     let partial: Vec<f64> = weight
         .par_chunks(CHUNK)
@@ -447,58 +476,55 @@ impl PressureSystem {
         self.residual(ff, fb, &starts, couplings, &mut kr);
         // Applications of L after the first (as the Jacobi solver counts its updates).
         let mut iterations = 0u32;
-        let (mut error, mut over) = kr.errors();
+        let (mut stats, _) = kr.sweep(None);
         // Whether `kr.g` is exactly s − L x (no clamp since it was evaluated), and whether
         // `self.accel` is G x.
         let (mut exact, mut fresh) = (true, true);
-        kr.direction(false);
+        kr.restart();
         loop {
             let target = TOLERANCE_SHARE * js.tolerance;
-            let converged = error <= target && over <= target;
+            let converged = stats.error <= target && stats.over <= target;
             let done = converged && iterations >= js.min_iterations;
             if converged && !exact {
                 // The recurred gradient does not know the clamps since it was evaluated: check.
                 self.residual(ff, fb, &starts, couplings, &mut kr);
                 iterations += 1;
                 (exact, fresh) = (true, true);
-                (error, over) = kr.errors();
-                kr.direction(false);
+                (stats, _) = kr.sweep(None);
+                kr.restart();
                 continue;
             }
             if done || iterations >= js.max_iterations {
                 break;
             }
-            let (free, chopped) = kr.gradient_norms();
-            if free <= 0.0 && chopped <= 0.0 {
+            if stats.free <= 0.0 && stats.chopped <= 0.0 {
                 break;
             }
             // Proportioning when the compressed rows at the bound outweigh the free ones: a
             // steepest-descent step that lets them in, and CG restarts.
-            let proportioning = chopped > GAMMA * GAMMA * free;
+            let proportioning = stats.chopped > GAMMA * GAMMA * stats.free;
             if proportioning {
-                kr.direction(true);
+                kr.chopped_direction();
             }
             let (d, mut w) = (std::mem::take(&mut kr.d), std::mem::take(&mut kr.w));
             self.apply(ff, fb, &d, &mut w, &starts, couplings);
             fresh = false;
-            kr.d = d;
-            // w = −L d.
-            w.par_iter_mut().for_each(|w| *w = -*w);
-            kr.w = w;
+            (kr.d, kr.w) = (d, w);
             iterations += 1;
-            let dad = dot(&kr.weight, &kr.d, &kr.w);
+            let (dad, gd) = kr.negate_and_dots();
             if dad <= 0.0 {
                 break;
             }
-            let alpha = (dot(&kr.weight, &kr.g, &kr.d) / dad) as Real;
-            exact &= !kr.step(alpha);
+            let clamped;
+            (stats, clamped) = kr.sweep(Some((gd / dad) as Real));
+            exact &= !clamped;
             if proportioning {
-                kr.direction(false);
+                kr.restart();
             } else {
                 kr.conjugate(dad);
             }
-            (error, over) = kr.errors();
         }
+        let mut error = stats.error;
         if js.closing_sweep {
             // The closing sweep, at the cap too (a periodic channel whose first three density
             // solves stop there read 5.7 % from the Poiseuille parabola when those three went
@@ -511,12 +537,12 @@ impl PressureSystem {
             kr.smooth();
             self.residual(ff, fb, &starts, couplings, &mut kr);
             iterations += 1;
-            (error, _) = kr.errors();
+            error = kr.sweep(None).0.error;
         } else if !exact {
             // The cap stopped an iterate that clamped rows: the error of what is returned needs
             // the true residual.
             self.residual(ff, fb, &starts, couplings, &mut kr);
-            (error, _) = kr.errors();
+            error = kr.sweep(None).0.error;
         } else if !fresh {
             let x = std::mem::take(&mut kr.x);
             self.apply_gradient(ff, fb, &x, &starts, couplings);
@@ -622,7 +648,7 @@ impl PressureSystem {
         }
         let total = kr.x.len();
         debug_assert!(total >= n);
-        for v in [&mut kr.g, &mut kr.d, &mut kr.w] {
+        for v in [&mut kr.g, &mut kr.d, &mut kr.w, &mut kr.z] {
             v.resize(total, 0.0);
         }
     }
