@@ -180,8 +180,38 @@ fn gather(
 const INNER_TOLERANCE: f64 = 1e-3;
 const INNER_MAX: usize = 200;
 
-/// Aggregates from which E's product runs in parallel (240 000 particles make about 3 700).
+/// Aggregates from which the coarse solve's passes run in parallel (240 000 particles make
+/// about 3 900, 2 M about 31 000); below, one serial pass each.
 const PARALLEL_ROWS: usize = 2048;
+
+/// Run `f(start, a, b)` over the rows of `a` and `b` (`b` may be empty) and sum the pairs it
+/// returns: below [`PARALLEL_ROWS`] in one serial call, above in parallel over fixed chunks
+/// combined in order (the sums do not depend on the thread count).
+fn sums(
+    a: &mut [f64],
+    b: &mut [f64],
+    f: impl Fn(usize, &mut [f64], &mut [f64]) -> (f64, f64) + Sync,
+) -> (f64, f64) {
+    let m = a.len();
+    if m < PARALLEL_ROWS {
+        return f(0, a, b);
+    }
+    let parts: Vec<(f64, f64)> = if b.is_empty() {
+        a.par_chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, a)| f(c * CHUNK, a, &mut []))
+            .collect()
+    } else {
+        a.par_chunks_mut(CHUNK)
+            .zip(b.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (a, b))| f(c * CHUNK, a, b))
+            .collect()
+    };
+    parts
+        .iter()
+        .fold((0.0, 0.0), |(x, y), &(u, v)| (x + u, y + v))
+}
 
 impl Coarse {
     pub fn len(&self) -> usize {
@@ -379,24 +409,15 @@ impl Coarse {
             .map_or(0.0, |k| self.vals[k])
     }
 
-    fn multiply(&self, x: &[f64], out: &mut [f64]) {
-        let row = |(a, o): (usize, &mut f64)| {
-            let (s, e) = (self.offsets[a] as usize, self.offsets[a + 1] as usize);
-            *o = self.cols[s..e]
-                .iter()
-                .zip(&self.vals[s..e])
-                .map(|(&b, &v)| v * x[b as usize])
-                .sum();
-        };
-        // Rows are independent: in parallel once there are enough of them.
-        if out.len() >= PARALLEL_ROWS {
-            out.par_iter_mut()
-                .enumerate()
-                .with_min_len(PARALLEL_ROWS / 8)
-                .for_each(row);
-        } else {
-            out.iter_mut().enumerate().for_each(row);
-        }
+    /// (E x)_a.
+    #[inline]
+    fn row(&self, a: usize, x: &[f64]) -> f64 {
+        let (s, e) = (self.offsets[a] as usize, self.offsets[a + 1] as usize);
+        self.cols[s..e]
+            .iter()
+            .zip(&self.vals[s..e])
+            .map(|(&b, &v)| v * x[b as usize])
+            .sum()
     }
 
     /// y = E⁻¹ Zᵀ V φ (to [`INNER_TOLERANCE`]), φ = `g` on the free rows: the coarse
@@ -438,26 +459,44 @@ impl Coarse {
                 p[a] = self.inv_diag[a] * res[a];
             }
             let mut rz: f64 = (0..m).map(|a| res[a] * self.inv_diag[a] * res[a]).sum();
+            let inv_diag = &self.inv_diag;
             for _ in 0..INNER_MAX {
-                self.multiply(&p, &mut ap);
-                let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
+                // ap = E p and ⟨p, ap⟩.
+                let pap = sums(&mut ap, &mut [], |start, ap, _| {
+                    let mut pap = 0.0;
+                    for (k, o) in ap.iter_mut().enumerate() {
+                        *o = self.row(start + k, &p);
+                        pap += p[start + k] * *o;
+                    }
+                    (pap, 0.0)
+                })
+                .0;
                 if pap <= 0.0 {
                     break;
                 }
                 let alpha = rz / pap;
-                for a in 0..m {
-                    y[a] += alpha * p[a];
-                    res[a] -= alpha * ap[a];
-                }
-                if res.iter().map(|v| v * v).sum::<f64>().sqrt() <= INNER_TOLERANCE * norm0 {
+                // y += α p, res −= α ap, and |res|², ⟨res, D⁻¹ res⟩.
+                let (norm, rz_next) = sums(&mut y, &mut res, |start, y, res| {
+                    let (mut norm, mut rz) = (0.0, 0.0);
+                    for (k, (y, res)) in y.iter_mut().zip(res.iter_mut()).enumerate() {
+                        let a = start + k;
+                        *y += alpha * p[a];
+                        *res -= alpha * ap[a];
+                        norm += *res * *res;
+                        rz += *res * inv_diag[a] * *res;
+                    }
+                    (norm, rz)
+                });
+                if norm.sqrt() <= INNER_TOLERANCE * norm0 {
                     break;
                 }
-                let rz_next: f64 = (0..m).map(|a| res[a] * self.inv_diag[a] * res[a]).sum();
                 let beta = rz_next / rz;
                 rz = rz_next;
-                for a in 0..m {
-                    p[a] = self.inv_diag[a] * res[a] + beta * p[a];
-                }
+                p.par_iter_mut()
+                    .with_min_len(PARALLEL_ROWS)
+                    .zip(&res)
+                    .zip(inv_diag)
+                    .for_each(|((p, &r), &d)| *p = d * r + beta * *p);
             }
         }
         (self.r, self.y, self.p, self.ap, self.res) = (r, y, p, ap, res);
