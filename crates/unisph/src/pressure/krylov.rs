@@ -149,7 +149,13 @@ pub struct Krylov {
 /// 0.2 4.6 %. The error reported is still against the tolerance itself.
 const TOLERANCE_SHARE: Real = 0.5;
 
-/// Side of the coarse space's aggregates, in support radii: about 64 particles each.
+/// Side of the coarse space's aggregates, in support radii: about 64 particles each. Three
+/// (216 particles) took fewer density iterations per step on the dam break
+/// (bench/dam_break.sh, first 0.05 s: 18.5 and 18.5 at 30 000 particles, 33.7 and 30.6 at
+/// 240 000; first 0.01 s at 1.9 M: 45.0 and 40.0) and 14 % less time at 240 000, but the resting
+/// DFSPH column (`tests/implicit.rs`, bound 2 %) read its third layer 1.99 % below ρ₀ g (H − y)
+/// (at 2: 1.60 %), IISPH's 1.82 % (1.00 %). Four took 19.0 and 35.0 iterations; 1.5 took 27.7
+/// at 240 000 but 23 % more time (its aggregates touch beyond the 27 cells around them).
 const COARSE_CELL: Real = 2.0;
 
 /// Proportioning parameter Γ: let in rows at the bound when their chopped gradient outweighs
@@ -359,9 +365,10 @@ impl Krylov {
             .fold((0.0, 0.0), |(a, b), &(c, d)| (a + c, b + d))
     }
 
-    /// Bytes per row: eight scalars, a group, a flag, and the row's aggregate and share of the
-    /// coarse operator (27 entries of 12 B per aggregate of about 64 rows).
-    pub const BYTES_PER_ROW: usize = 8 * std::mem::size_of::<Real>() + 3 + 4 + 6;
+    /// Bytes per row: eight scalars, a group, a flag, the row's aggregate and its place in the
+    /// aggregates' member lists, and its share of the coarse operator (27 entries of 12 B per
+    /// aggregate of about 64 rows).
+    pub const BYTES_PER_ROW: usize = 8 * std::mem::size_of::<Real>() + 3 + 4 + 4 + 5;
 
     pub fn bytes(&self) -> usize {
         let r = std::mem::size_of::<Real>();
