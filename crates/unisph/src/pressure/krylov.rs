@@ -92,7 +92,7 @@ pub const SOLVER_PARAM: crate::params::Param = crate::params::Param::choice(
     "solver",
     Solver::NAMES,
     "cg",
-    "Iteration of the pressure solves: `cg`, projected conjugate gradients on the paper's system with a two-level preconditioner, to half the tolerance (its iterations grow little with resolution: 18 → 32 from 30k to 240k particles on the dam break), or `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid: 31 → 76). Scenes with rigid bodies solve by Jacobi either way.",
+    "Iteration of the pressure solves: `cg`, projected conjugate gradients on the paper's system with a two-level preconditioner, to half the tolerance (its iterations grow little with resolution: 18 → 34 from 30k to 240k particles on the dam break), or `jacobi`, the paper's relaxed Jacobi (its iterations grow with the square of the particles across the fluid: 31 → 76). Scenes with rigid bodies solve by Jacobi either way.",
 );
 
 /// Warm start of the CG density solve: this fraction of the last pressure. Below 1 the solve
