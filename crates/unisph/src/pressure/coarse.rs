@@ -109,7 +109,7 @@ impl std::hash::Hasher for CellHash {
     }
 }
 
-/// Room in [`Room`]: with cells wider than the support a particle's neighbours span at most two
+/// Entries in a [`Room`]: with cells wider than the support a particle's neighbours span at most two
 /// per axis, 8 aggregates; more only across a periodic seam.
 const ROOM: usize = 8;
 

@@ -149,13 +149,9 @@ pub struct Krylov {
 /// 0.2 4.6 %. The error reported is still against the tolerance itself.
 const TOLERANCE_SHARE: Real = 0.5;
 
-/// Side of the coarse space's aggregates, in support radii: about 64 particles each. Three
-/// (216 particles) took fewer density iterations per step on the dam break
-/// (bench/dam_break.sh, first 0.05 s: 18.5 and 18.5 at 30 000 particles, 33.7 and 30.6 at
-/// 240 000; first 0.01 s at 1.9 M: 45.0 and 40.0) and 14 % less time at 240 000, but the resting
-/// DFSPH column (`tests/implicit.rs`, bound 2 %) read its third layer 1.99 % below ρ₀ g (H − y)
-/// (at 2: 1.60 %), IISPH's 1.82 % (1.00 %). Four took 19.0 and 35.0 iterations; 1.5 took 27.7
-/// at 240 000 but 23 % more time (its aggregates touch beyond the 27 cells around them).
+/// Side of the coarse space's aggregates, in support radii: about 64 particles each. Three took
+/// fewer iterations on the dam break but left the resting DFSPH column's third layer 1.99 % below
+/// ρ₀ g (H − y), at the edge of its 2 % bound (`tests/implicit.rs`; 1.60 % at two).
 const COARSE_CELL: Real = 2.0;
 
 /// Proportioning parameter Γ: let in rows at the bound when their chopped gradient outweighs
