@@ -229,6 +229,7 @@ pub struct PipelineBuilder {
     forces: Vec<Ranked<dyn Force>>,
     solves: Vec<Ranked<dyn VelocitySolve>>,
     filters: Vec<Ranked<dyn Filter>>,
+    pressure_accuracy: Option<Real>,
 }
 
 macro_rules! find_or_make {
@@ -273,6 +274,13 @@ impl PipelineBuilder {
         find_or_make!(self.filters, self.rank, make, T)
     }
 
+    /// Ask the pressure solve for a pressure accurate to `layers` × ρ₀ |g| d, the weight of that
+    /// many particle layers: for a method that reads the pressure as a stress (the granular yield
+    /// cone), not only through its gradient. The tightest request holds.
+    pub fn require_pressure_accuracy(&mut self, layers: Real) {
+        self.pressure_accuracy = Some(self.pressure_accuracy.map_or(layers, |l| l.min(layers)));
+    }
+
     /// The stages in rank order (stable: equal ranks keep their order of creation).
     pub fn finish(mut self) -> Stages {
         self.forces.sort_by_key(|r| r.rank);
@@ -282,15 +290,18 @@ impl PipelineBuilder {
             forces: self.forces.into_iter().map(|r| r.stage).collect(),
             solves: self.solves.into_iter().map(|r| r.stage).collect(),
             filters: self.filters.into_iter().map(|r| r.stage).collect(),
+            pressure_accuracy: self.pressure_accuracy,
         }
     }
 }
 
-/// The stages a builder put in place, in order.
+/// The stages a builder put in place, in order, and what they ask of the pressure solve.
 pub struct Stages {
     pub forces: Vec<Box<dyn Force>>,
     pub solves: Vec<Box<dyn VelocitySolve>>,
     pub filters: Vec<Box<dyn Filter>>,
+    /// See [`PipelineBuilder::require_pressure_accuracy`].
+    pub pressure_accuracy: Option<Real>,
 }
 
 /// A method's parameters per material: `None` for the materials that use another one.

@@ -231,15 +231,20 @@ impl World {
             forces,
             solves,
             filters,
+            pressure_accuracy,
         } = b.finish();
+        let mut pressure = methods.pressure;
+        if let Some(layers) = pressure_accuracy {
+            pressure.require_pressure_accuracy(layers);
+        }
         let mut couplings: Couplings = Vec::new();
-        if methods.pressure.kind() == PressureKind::Implicit && boundary.has_lattice() {
+        if pressure.kind() == PressureKind::Implicit && boundary.has_lattice() {
             couplings.push(Box::new(LatticeWalls::default()));
         }
         Pipeline {
             forces,
             solves,
-            pressure: methods.pressure,
+            pressure,
             couplings,
             filters,
         }

@@ -12,8 +12,9 @@ use crate::pressure::coupling::Solve;
 use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
 use crate::pressure::krylov::Solver;
 use crate::pressure::{
-    advance_velocity, density_pressure_field, permute_state, retain_state, Couplings, PressureKind,
-    PressureMethod, PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
+    accurate_density_tolerance, advance_velocity, density_pressure_field, permute_state,
+    retain_state, Couplings, PressureKind, PressureMethod, PressureSolver, PressureSystem,
+    SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
 };
 use crate::report::{ErrorKind, ReportSpec};
 use crate::stage::{Stage, StageRun, StepContext};
@@ -112,6 +113,9 @@ pub struct Dfsph {
     pub omega: Real,
     /// Which iteration solves the pressure system.
     pub solver: Solver,
+    /// A stage's request for the pressure's accuracy, in layers' weights
+    /// ([`crate::pressure::accurate_density_tolerance`]).
+    pub pressure_accuracy: Option<Real>,
     sys: PressureSystem,
     /// Last density-solve pressure per particle (Pa), the warm start of the next.
     density_warm_start: Vec<Real>,
@@ -132,6 +136,7 @@ impl Default for Dfsph {
             warm_start: true,
             omega: DEFAULT_OMEGA,
             solver: Solver::default(),
+            pressure_accuracy: None,
             sys: PressureSystem::default(),
             density_warm_start: Vec::new(),
             divergence_warm_start: Vec::new(),
@@ -200,6 +205,10 @@ impl PressureSolver for Dfsph {
 
     fn density_tolerance(&self) -> Option<Real> {
         Some(self.max_density_error)
+    }
+
+    fn require_pressure_accuracy(&mut self, layers: Real) {
+        self.pressure_accuracy = Some(layers);
     }
 
     fn describe(&self) -> String {
@@ -332,7 +341,11 @@ impl Dfsph {
     ) -> crate::report::SolveReport {
         let how = DensitySolve {
             jacobi: JacobiSettings {
-                tolerance: self.max_density_error,
+                tolerance: accurate_density_tolerance(
+                    self.max_density_error,
+                    self.pressure_accuracy,
+                    ctx,
+                ),
                 min_iterations: self.min_iterations,
                 max_iterations: self.max_iterations,
                 omega: self.omega,

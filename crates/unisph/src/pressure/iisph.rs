@@ -11,8 +11,9 @@ use crate::particles::Particles;
 use crate::pressure::jacobi::{correct_density, CompressionOnly, DensitySolve, JacobiSettings};
 use crate::pressure::krylov::Solver;
 use crate::pressure::{
-    advance_velocity, density_pressure_field, permute_state, retain_state, Couplings, PressureKind,
-    PressureMethod, PressureSolver, PressureSystem, SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
+    accurate_density_tolerance, advance_velocity, density_pressure_field, permute_state,
+    retain_state, Couplings, PressureKind, PressureMethod, PressureSolver, PressureSystem,
+    SceneInfo, DENSITY_PRESSURE, DENSITY_REPORT,
 };
 use crate::report::ReportSpec;
 use crate::stage::{Stage, StageRun, StepContext};
@@ -86,6 +87,9 @@ pub struct Iisph {
     pub warm_start: bool,
     /// Which iteration solves the pressure system.
     pub solver: Solver,
+    /// A stage's request for the pressure's accuracy, in layers' weights
+    /// ([`crate::pressure::accurate_density_tolerance`]).
+    pub pressure_accuracy: Option<Real>,
     sys: PressureSystem,
     /// Last pressure per particle (Pa), the warm start of the next solve.
     warm_pressure: Vec<Real>,
@@ -100,6 +104,7 @@ impl Default for Iisph {
             omega: 0.5,
             warm_start: true,
             solver: Solver::default(),
+            pressure_accuracy: None,
             sys: PressureSystem::default(),
             warm_pressure: Vec::new(),
         }
@@ -146,6 +151,10 @@ impl PressureSolver for Iisph {
         Some(self.max_density_error)
     }
 
+    fn require_pressure_accuracy(&mut self, layers: Real) {
+        self.pressure_accuracy = Some(layers);
+    }
+
     fn describe(&self) -> String {
         format!(
             "iisph ({}, density error ≤ {} %, ω = {}, {}–{} iterations)",
@@ -182,7 +191,11 @@ impl PressureSolver for Iisph {
             .time("integrate", || advance_velocity(p, ctx.dt));
         let how = DensitySolve {
             jacobi: JacobiSettings {
-                tolerance: self.max_density_error,
+                tolerance: accurate_density_tolerance(
+                    self.max_density_error,
+                    self.pressure_accuracy,
+                    ctx,
+                ),
                 min_iterations: self.min_iterations,
                 max_iterations: self.max_iterations,
                 omega: self.omega,

@@ -49,6 +49,12 @@ pub trait PressureSolver: Stage {
         None
     }
 
+    /// A stage reads the pressure as a stress and asks for it to `layers` × ρ₀ |g| d (see
+    /// [`crate::stage::PipelineBuilder::require_pressure_accuracy`]). Implicit solvers then
+    /// tighten their density tolerance each step ([`accurate_density_tolerance`]); an explicit
+    /// solver's pressure is its state equation's, and it ignores the request.
+    fn require_pressure_accuracy(&mut self, _layers: Real) {}
+
     /// After the densities: what the step's solves share (factors, pair terms), and the coupled
     /// phases' rows.
     fn prepare(
@@ -79,6 +85,34 @@ pub trait PressureSolver: Stage {
         couplings: &mut Couplings,
         run: &mut StageRun,
     );
+}
+
+/// The tightest mean density error an accuracy request may ask for: about what f32 density sums
+/// resolve.
+pub const MIN_DENSITY_ERROR: Real = 1e-6;
+
+/// The density tolerance of an implicit solve whose pressure must be accurate to `layers` ×
+/// ρ₀ |g| d (`None`: `tolerance` as the scene gives it). A pressure error δp leaves a compression of
+/// about δp Δt² /(ρ₀ d²) after a step, so the error stays below the request when the solve meets
+/// layers × |g| Δt²/d: at a small Δt the scene's tolerance lets the pressure, which moves the
+/// fluid only through Δt² ∇p, swing by many times the weight of a layer from step to step (a resting
+/// sand layer at Δt = 0.36 ms and 0.01 %: ±60 % of hydrostatic; at 0.001 %: ±6 %). Never below
+/// [`MIN_DENSITY_ERROR`] nor above `tolerance`; without gravity, `tolerance`.
+pub fn accurate_density_tolerance(
+    tolerance: Real,
+    layers: Option<Real>,
+    ctx: &StepContext,
+) -> Real {
+    let Some(layers) = layers else {
+        return tolerance;
+    };
+    let g = ctx.gravity.length();
+    if g <= 0.0 || ctx.spacing <= 0.0 {
+        return tolerance;
+    }
+    (layers * g * ctx.dt * ctx.dt / ctx.spacing)
+        .max(MIN_DENSITY_ERROR)
+        .min(tolerance)
 }
 
 /// What a pressure solver's defaults may depend on.
