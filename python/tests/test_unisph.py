@@ -493,7 +493,8 @@ def test_granular_fields_reach_numpy_and_frames(tmp_path):
     # A sand block beside a water block on a floor, 20 steps: the granular fields are arrays of one
     # value per particle, zero on the water; on the sand the shear stress stays inside the
     # Drucker-Prager cone sqrt(J2) <= 3 alpha p (cohesionless, the inscribed cone at 30 degrees:
-    # alpha = tan 30 / sqrt(9 + 12 tan^2 30) = 0.1601), with p the pressure of the step before.
+    # alpha = tan 30 / sqrt(9 + 12 tan^2 30) = 0.1601), with p the cone's pressure: the pressure
+    # of the step before averaged over neighbouring grains, so within that pressure's range.
     scene = {
         "simulation": {"particle_radius": 0.01, "end_time": 1.0, "pressure": {"method": "dfsph"}},
         "materials": {
@@ -510,7 +511,7 @@ def test_granular_fields_reach_numpy_and_frames(tmp_path):
         ],
     }
     sim = unisph.Simulation.from_dict(scene)
-    names = {"plastic_shear_strain", "shear_stress", "stress_norm"}
+    names = {"plastic_shear_strain", "shear_stress", "stress_norm", "cone_pressure"}
     assert names <= set(sim.fields)
     sand = sim.position[:, 0] < 0.15
     assert sand.sum() == 216 and (~sand).sum() == 216
@@ -522,9 +523,11 @@ def test_granular_fields_reach_numpy_and_frames(tmp_path):
         values = sim.field(name)
         assert values.shape == (sim.particle_count,), name
         assert np.all(values[~sand] == 0), name
-    tau, norm = sim.field("shear_stress"), sim.field("stress_norm")
-    assert norm[sand].max() > 0
-    assert np.all(tau[sand] <= 3 * alpha * np.maximum(before[sand], 0) * (1 + 1e-4) + 1e-6)
+    tau, norm, cone = sim.field("shear_stress"), sim.field("stress_norm"), sim.field("cone_pressure")
+    assert norm[sand].max() > 0 and cone[sand].max() > 0
+    low, high = before[sand].min(), before[sand].max()
+    assert np.all((cone[sand] >= low - 1e-3) & (cone[sand] <= high * (1 + 1e-5) + 1e-3))
+    assert np.all(tau[sand] <= 3 * alpha * np.maximum(cone[sand], 0) * (1 + 1e-4) + 1e-6)
     sim.write_frame(tmp_path / "sand.ply", attributes=sorted(names))
     head = (tmp_path / "sand.ply").read_bytes()[:600].decode("latin-1")
     for name in names:

@@ -5,23 +5,40 @@
 //!
 //! Per step, over the granular particles (every material with this method: sands of one world
 //! form one continuum), before the pressure solve:
-//! - the velocity gradient with the kernel-gradient correction, ∇v_i = Γ_i M_i⁻¹, Γ_i = Σ_j V_j
-//!   (v_j − v_i) ⊗ ∇W_ij, M_i = Σ_j V_j (x_j − x_i) ⊗ ∇W_ij (exact for a linear field at the free
-//!   surface, where the plain sum over-estimates the strain rate and yields spuriously; M⁻¹
-//!   regularised as the solids' correction is);
+//! - the velocity gradient with the kernel-gradient correction, ∇v_i = Γ_i L_i, Γ_i = Σ_j V_j
+//!   (v_j − v_i) ⊗ ∇W_ij, L_i = M_i⁻¹, M_i = Σ_j V_j (x_j − x_i) ⊗ ∇W_ij (exact for a linear field at
+//!   the free surface, where the plain sum over-estimates the strain rate and yields spuriously);
+//!   M's eigenvalues are floored at 1/2 (and at the solids' condition bound), so that L amplifies
+//!   at most twofold where grains have few neighbours;
 //! - the objective (Jaumann) update of s with D = sym ∇v, Ω = skew ∇v: s ← Q s Qᵀ + 2G Δt dev D,
 //!   Q = (I − ½Δt Ω)⁻¹(I + ½Δt Ω) the exact rotation of the Hughes–Winget scheme (no K tr D term:
 //!   the pressure is the solve's);
-//! - the return onto the cone √J₂ ≤ k_c + 3α_φ p (J₂ = ½ s:s, p the last step's pressure, cut at
-//!   the cone's apex p ≥ −k_c/(3α_φ)): past it s is scaled back onto the cone (flow without
-//!   dilatancy, ψ = 0), and the plastic shear strain γ̄ grows by (√J₂ − r)/G (the engineering
-//!   shear strain γ of a simple shear);
-//! - the stress divergence a_i += (1/ρ₀_i) Σ_j (s_i + s_j) V_j ∇W_ij, the pressure's own discrete
-//!   gradient with p replaced by −s, so that s and p split one stress divergence; at walls the
+//! - the return onto the cone √J₂ ≤ k_c + 3α_φ p̄ (J₂ = ½ s:s, cut at the cone's apex p̄ ≥
+//!   −k_c/(3α_φ)): past it s is scaled back onto the cone (flow without dilatancy, ψ = 0), and the
+//!   plastic shear strain γ̄ grows by (√J₂ − r)/G (the engineering shear strain γ of a simple
+//!   shear). p̄ is the last step's pressure after two Shepard passes over the grains: the solve's
+//!   pressure carries a mode that alternates layer by layer and moves nothing (the pressure
+//!   gradient's null mode; in a resting layer every second layer reads 0.6 and 1.3 of
+//!   hydrostatic, the second from the top nearly 0), which would otherwise set the yield radius;
+//!   each pass leaves about 0.4 of it;
+//! - the stress divergence a_i += (1/ρ₀_i) Σ_j (s_i L_i + s_j L_j) V_j ∇W_ij, the adjoint of the
+//!   corrected strain rate: the stress's power Σ V s:∇v is then exactly the work of these forces,
+//!   and a resting layer settles. With the uncorrected pair sum, the two disagree wherever L ≠ I,
+//!   and a resting layer pumped itself up (v_rms 1 cm/s, rising, at φ = 89.9°). At walls the
 //!   normal part of s_i pushes as the pressure does (the tangential wall traction is the wall
 //!   friction's);
-//! - a numerical damping of the shear waves and zero-energy modes, the Morris Laplacian of
-//!   `viscosity::standard` with ν_d = ζ c_s h, c_s = √(G/ρ₀).
+//! - a numerical damping of the particle-scale noise: the Morris Laplacian of
+//!   `viscosity::standard` with ν_d = ζ c_s h, c_s = √(G/ρ₀), applied not to v_i − v_j but to
+//!   what the two corrected gradients do not predict of it, v_i − v_j − ½(∇v_i + ∇v_j)(x_i − x_j),
+//!   which vanishes for any quadratic velocity field. A flow then feels no viscosity: the plain
+//!   Morris term at ζ = 0.1 (about 9 Pa·s in the tests' sand) held a 45° heap at 31–32° while it
+//!   still crept, above the 28.7° the cone allows, and cut the runout of a collapsing column by
+//!   a tenth (0.45 against 0.50–0.525).
+//!
+//! The cone needs the pressure as a stress, not only its gradient: the stage asks the pressure
+//! solve for a pressure accurate to 1/25 of a layer's weight
+//! ([`crate::pressure::accurate_density_tolerance`]), which at the shear step of sand (Δt ≈
+//! 0.4 ms at d = 5 mm) tightens the density tolerance to about 0.001 %.
 //!
 //! After the pressure solve, Coulomb friction at walls: the tangential velocity relative to the
 //! wall drops by at most μ_w ΔV_N, ΔV_N the normal velocity change the wall gave this step
@@ -40,7 +57,7 @@
 
 use rayon::prelude::*;
 
-use crate::elasticity::algebra::{deviator, double_dot, norm, outer, regularised_inverse};
+use crate::elasticity::algebra::{deviator, double_dot, norm, outer, symmetric_eigen};
 use crate::elasticity::CORRECTION_CONDITION;
 use crate::field::{FieldKind, FieldSpec, FieldValues};
 use crate::kernel::Kernel;
@@ -119,7 +136,7 @@ pub const SPEC: MethodSpec = MethodSpec {
             "damping",
             "1",
             Range::UNIT,
-            "Numerical damping ζ of shear waves and zero-energy modes: a Morris viscosity ν = ζ c_s h among the grains (c_s = √(G/ρ₀)), which vanishes with h.",
+            "Numerical damping ζ of particle-scale noise: a Morris viscosity ν = ζ c_s h among the grains (c_s = √(G/ρ₀)) acting only on the part of the velocity differences that the velocity gradients do not predict, so that smooth flows feel no viscosity; it vanishes with h.",
         )
         .default(0.1)
         .noun("a fraction"),
@@ -144,7 +161,14 @@ pub const FIELDS: &[FieldSpec] = &[
     FieldSpec {
         name: "shear_stress",
         unit: "Pa",
-        doc: "√J₂ of a granular particle's deviatoric stress after the last return (at most k_c + 3α_φ p); 0 for other materials.",
+        doc: "√J₂ of a granular particle's deviatoric stress after the last return (at most k_c + 3α_φ p̄, p̄ the `cone_pressure`); 0 for other materials.",
+        kind: FieldKind::Scalar,
+        ply_prefix: "",
+    },
+    FieldSpec {
+        name: "cone_pressure",
+        unit: "Pa",
+        doc: "The pressure p̄ that set a granular particle's yield cone at the last step: the pressure of the step before, smoothed over the grains (the cone's radius is k_c + 3α_φ p̄); 0 for other materials.",
         kind: FieldKind::Scalar,
         ply_prefix: "",
     },
@@ -290,6 +314,7 @@ fn configure(a: &Args, info: &MaterialInfo) -> Result<Install, ParamError> {
             ..GranularStress::default()
         });
         stage.by_material.set(index, setup.materials.len(), rule);
+        b.require_pressure_accuracy(PRESSURE_ACCURACY);
     }))
 }
 
@@ -306,6 +331,12 @@ pub struct Point {
     pub wall_gradient: Vec3,
     pub wall_velocity: Vec3,
     pub wall_normal_stress: Real,
+    /// The pressure p̄ of this step's cone (Pa).
+    pub cone_pressure: Real,
+    /// This step's gradient correction L (zero for a grain with too few granular neighbours).
+    pub correction: Mat3,
+    /// This step's corrected velocity gradient ∇v (1/s), for the damping.
+    pub gradient: Mat3,
 }
 
 impl Default for Point {
@@ -316,6 +347,9 @@ impl Default for Point {
             wall_gradient: Vec3::ZERO,
             wall_velocity: Vec3::ZERO,
             wall_normal_stress: 0.0,
+            cone_pressure: 0.0,
+            correction: Mat3::ZERO,
+            gradient: Mat3::ZERO,
         }
     }
 }
@@ -337,21 +371,40 @@ pub fn objective_update(s: Mat3, grad_v: Mat3, g: Real, dt: Real) -> Mat3 {
     deviator((next + next.transpose()) * 0.5)
 }
 
-/// M⁻¹ of the gradient correction, regularised as the solids' is (`regularised_inverse`), with
-/// the plain inverse where that cannot clamp: ‖M‖_F ‖M⁻¹‖_F bounds the condition number from
-/// above, so at or below 1/`CORRECTION_CONDITION` every eigenvalue is above the clamp (most
-/// particles: an interior one has about 3), and the eigen-decomposition, which took most of the
-/// stage's time, is left to the rest.
+/// L = M⁻¹ of the gradient correction, M's eigenvalues floored at 1/[`MAX_CORRECTION`] and at
+/// `CORRECTION_CONDITION` times the largest. The plain inverse where neither floor can bind:
+/// ‖M⁻¹‖_F bounds L's largest eigenvalue and ‖M‖_F ‖M⁻¹‖_F the condition number from above (an
+/// interior grain has M ≈ I), which leaves the eigen-decomposition to the few others.
 fn correction(m: &Mat3) -> Mat3 {
-    let det = m.determinant();
-    if det > 0.0 {
+    if m.determinant() > 0.0 {
         let inverse = m.inverse();
-        if norm(*m) * norm(inverse) <= 1.0 / CORRECTION_CONDITION {
+        let size = norm(inverse);
+        if size <= MAX_CORRECTION && norm(*m) * size <= 1.0 / CORRECTION_CONDITION {
             return inverse;
         }
     }
-    regularised_inverse(m).0
+    let (values, vectors) = symmetric_eigen(m);
+    let top = values.max_element();
+    if top.is_nan() || top <= 0.0 {
+        return Mat3::ZERO;
+    }
+    let floor = (CORRECTION_CONDITION * top).max(1.0 / MAX_CORRECTION);
+    let inverse = values.to_array().map(|l| 1.0 / l.max(floor));
+    vectors * Mat3::from_diagonal(Vec3::from_array(inverse)) * vectors.transpose()
 }
+
+/// Largest eigenvalue of the gradient correction L (see the module notes): M's eigenvalues are
+/// floored at its inverse. With the clamp relative to the largest eigenvalue alone, L reached
+/// tens at loose surface grains, and a heap shot grains off at 25 m/s.
+const MAX_CORRECTION: Real = 2.0;
+
+/// Shepard passes that smooth the pressure for the yield cone (see the module notes). Measured
+/// with the plain Morris damping: with none, a 45° heap of φ = 30° slumped to 23–26° by 1 s and
+/// kept creeping; with two it stood at 30–31°.
+const SMOOTHING_PASSES: usize = 2;
+
+/// The pressure's accuracy the cone asks of the solve, in weights of one particle layer.
+const PRESSURE_ACCURACY: Real = 0.04;
 
 /// Fewest granular neighbours for a stress: a grain in a dilute jet carries none.
 const MIN_NEIGHBORS: u32 = 8;
@@ -365,10 +418,12 @@ pub struct GranularStress {
     state: MemberState<Point>,
     /// The Morris Laplacian's lattice coefficient C (`viscosity::laplacian_coefficient`).
     laplacian: Real,
-    /// Kept between steps for their allocations: the states being updated, and per member the
-    /// acceleration and the wall data of [`Point`].
+    /// Kept between steps for their allocations: the states being updated, per member the
+    /// acceleration and the wall data of [`Point`], and the smoothed pressure with its scratch.
     next: Vec<Point>,
     forces: Vec<(Vec3, Vec3, Vec3, Real)>,
+    smoothed: Vec<Real>,
+    scratch: Vec<Real>,
 }
 
 impl GranularStress {
@@ -407,6 +462,31 @@ impl GranularStress {
         let (x, v, mat, vol, rho0) = (&p.x, &p.v, &p.material, &p.rest_volume, &p.rest_density);
         let (members, local) = (&self.members.members, &self.members.local);
         let old = &self.state.values;
+        // The pressure of the cone, smoothed over the grains (self included).
+        let mut smoothed = std::mem::take(&mut self.smoothed);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        smoothed.clear();
+        smoothed.extend(members.iter().map(|&i| p.pressure[i as usize]));
+        let w0 = k.w_zero();
+        for _ in 0..SMOOTHING_PASSES {
+            scratch.clear();
+            scratch.par_extend(members.par_iter().with_min_len(64).map(|&i| {
+                let i = i as usize;
+                let mut sum = w0 * vol[i] * smoothed[local[i] as usize];
+                let mut weight = w0 * vol[i];
+                for &j in ff.of(i) {
+                    let j = j as usize;
+                    if local[j] == u32::MAX {
+                        continue;
+                    }
+                    let w = k.value(per.delta(x[i], x[j])) * vol[j];
+                    sum += w * smoothed[local[j] as usize];
+                    weight += w;
+                }
+                sum / weight
+            }));
+            std::mem::swap(&mut smoothed, &mut scratch);
+        }
         // The corrected velocity gradient, the objective update and the return.
         let mut next = std::mem::take(&mut self.next);
         next.clear();
@@ -433,18 +513,25 @@ impl GranularStress {
                     }
                     if count < MIN_NEIGHBORS {
                         point.stress = Mat3::ZERO;
+                        point.correction = Mat3::ZERO;
+                        point.gradient = Mat3::ZERO;
                         return point;
                     }
                     let inverse = correction(&((m + m.transpose()) * 0.5));
+                    point.correction = inverse;
+                    point.gradient = gamma * inverse;
                     let trial =
                         objective_update(point.stress, gamma * inverse, rule.shear_modulus, dt);
-                    let (s, flow) = rule.return_map(trial, p.pressure[i]);
+                    point.cone_pressure = smoothed[l];
+                    let (s, flow) = rule.return_map(trial, smoothed[l]);
                     point.stress = s;
                     point.strain += flow;
                     point
                 }),
         );
         self.next = std::mem::replace(&mut self.state.values, next);
+        self.smoothed = smoothed;
+        self.scratch = scratch;
         let points = &self.state.values;
         // The stress divergence, the wall's push on the normal stress and the damping.
         let eps = 0.01 * h * h;
@@ -467,6 +554,8 @@ impl GranularStress {
                 .map(|(l, &i)| {
                     let i = i as usize;
                     let si = points[l].stress;
+                    let corrected = si * points[l].correction;
+                    let gi = points[l].gradient;
                     let nu_i = nu[mat[i] as usize];
                     let (mut div, mut damp) = (Vec3::ZERO, Vec3::ZERO);
                     for &j in ff.of(i) {
@@ -476,10 +565,13 @@ impl GranularStress {
                         }
                         let d = per.delta(x[i], x[j]);
                         let w = k.grad(d) * vol[j];
-                        let sj = points[local[j] as usize].stress;
-                        div += (si + sj) * w;
+                        let pj = &points[local[j] as usize];
+                        div += (corrected + pj.stress * pj.correction) * w;
                         let nu = 0.5 * (nu_i + nu[mat[j] as usize]);
-                        damp += w * (nu * (v[i] - v[j]).dot(d) / (d.length_squared() + eps));
+                        // The velocity difference less what the two gradients predict for it:
+                        // zero for any quadratic velocity field.
+                        let dv = (v[i] - v[j]) - (gi + pj.gradient) * (d * 0.5);
+                        damp += w * (nu * dv.dot(d) / (d.length_squared() + eps));
                     }
                     let (mut gw, mut vw, mut weight) = (Vec3::ZERO, Vec3::ZERO, 0.0);
                     for &bj in fb.of(i) {
@@ -584,6 +676,7 @@ impl Stage for GranularStress {
         let value: fn(&Point, Real) -> Real = match name {
             "plastic_shear_strain" => |pt, _| pt.strain,
             "shear_stress" => |pt, _| shear_stress(pt.stress),
+            "cone_pressure" => |pt, _| pt.cone_pressure,
             "stress_norm" => |pt, pr| (double_dot(pt.stress) + 3.0 * pr * pr).sqrt(),
             _ => return None,
         };
