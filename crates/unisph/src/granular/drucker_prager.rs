@@ -333,8 +333,9 @@ pub struct Point {
     pub wall_normal_stress: Real,
     /// The pressure p̄ of this step's cone (Pa).
     pub cone_pressure: Real,
-    /// This step's gradient correction L (zero for a grain with too few granular neighbours).
-    pub correction: Mat3,
+    /// s L, the stress times this step's gradient correction L, as the stress divergence reads
+    /// it (zero for a grain with too few granular neighbours).
+    pub corrected_stress: Mat3,
     /// This step's corrected velocity gradient ∇v (1/s), for the damping.
     pub gradient: Mat3,
 }
@@ -348,7 +349,7 @@ impl Default for Point {
             wall_velocity: Vec3::ZERO,
             wall_normal_stress: 0.0,
             cone_pressure: 0.0,
-            correction: Mat3::ZERO,
+            corrected_stress: Mat3::ZERO,
             gradient: Mat3::ZERO,
         }
     }
@@ -513,18 +514,18 @@ impl GranularStress {
                     }
                     if count < MIN_NEIGHBORS {
                         point.stress = Mat3::ZERO;
-                        point.correction = Mat3::ZERO;
+                        point.corrected_stress = Mat3::ZERO;
                         point.gradient = Mat3::ZERO;
                         return point;
                     }
                     let inverse = correction(&((m + m.transpose()) * 0.5));
-                    point.correction = inverse;
                     point.gradient = gamma * inverse;
                     let trial =
-                        objective_update(point.stress, gamma * inverse, rule.shear_modulus, dt);
+                        objective_update(point.stress, point.gradient, rule.shear_modulus, dt);
                     point.cone_pressure = smoothed[l];
                     let (s, flow) = rule.return_map(trial, smoothed[l]);
                     point.stress = s;
+                    point.corrected_stress = s * inverse;
                     point.strain += flow;
                     point
                 }),
@@ -554,7 +555,7 @@ impl GranularStress {
                 .map(|(l, &i)| {
                     let i = i as usize;
                     let si = points[l].stress;
-                    let corrected = si * points[l].correction;
+                    let corrected = points[l].corrected_stress;
                     let gi = points[l].gradient;
                     let nu_i = nu[mat[i] as usize];
                     let (mut div, mut damp) = (Vec3::ZERO, Vec3::ZERO);
@@ -566,7 +567,7 @@ impl GranularStress {
                         let d = per.delta(x[i], x[j]);
                         let w = k.grad(d) * vol[j];
                         let pj = &points[local[j] as usize];
-                        div += (corrected + pj.stress * pj.correction) * w;
+                        div += (corrected + pj.corrected_stress) * w;
                         let nu = 0.5 * (nu_i + nu[mat[j] as usize]);
                         // The velocity difference less what the two gradients predict for it:
                         // zero for any quadratic velocity field.
