@@ -10,9 +10,9 @@ use unisph::{Real, World};
 /// Particle spacing d (m).
 const D: f64 = 0.005;
 
-/// A quasi-2-D column of sand L0 wide and H0 tall against a wall at x = 0, on a floor, periodic in
-/// z over four layers (twice the support radius: plane strain), DFSPH.
-fn column(l0: f64, h0: f64, friction_angle: f64, shear_modulus: f64) -> World {
+/// Sand of friction angle φ and shear modulus G (Pa) in a quasi-2-D world periodic in z over four
+/// layers (twice the support radius: plane strain), DFSPH, with `objects` (JSON objects).
+fn sand_world(friction_angle: f64, shear_modulus: f64, objects: &[String]) -> World {
     let lz = 4.0 * D;
     common::scene(&format!(
         r#"{{
@@ -25,18 +25,31 @@ fn column(l0: f64, h0: f64, friction_angle: f64, shear_modulus: f64) -> World {
     "sand": {{ "density": 1600,
       "granular": {{ "method": "drucker_prager", "friction_angle": {friction_angle}, "shear_modulus": {shear_modulus} }} }}
   }},
-  "objects": [
-    {{ "type": "fluid_block", "material": "sand", "min": [0, 0, 0], "max": [{l0}, {h0}, {lz}] }},
-    {{ "type": "wall_block", "min": [{w0}, {w0}, 0], "max": [{floor}, 0, {lz}] }},
-    {{ "type": "wall_block", "min": [{w0}, 0, 0], "max": [0, {wall}, {lz}] }}
-  ]
+  "objects": [ {} ]
 }}"#,
+        objects.join(",\n"),
         r = D / 2.0,
-        w0 = -3.0 * D,
-        floor = 6.0 * l0,
-        wall = 2.0 * h0,
     ))
     .world
+}
+
+/// A column of sand L0 wide and H0 tall against a wall at x = 0, on a floor ([`sand_world`]).
+fn column(l0: f64, h0: f64, friction_angle: f64, shear_modulus: f64) -> World {
+    let (lz, w0) = (4.0 * D, -3.0 * D);
+    let objects = [
+        format!(
+            r#"{{ "type": "fluid_block", "material": "sand", "min": [0, 0, 0], "max": [{l0}, {h0}, {lz}] }}"#
+        ),
+        format!(
+            r#"{{ "type": "wall_block", "min": [{w0}, {w0}, 0], "max": [{floor}, 0, {lz}] }}"#,
+            floor = 6.0 * l0
+        ),
+        format!(
+            r#"{{ "type": "wall_block", "min": [{w0}, 0, 0], "max": [0, {wall}, {lz}] }}"#,
+            wall = 2.0 * h0
+        ),
+    ];
+    sand_world(friction_angle, shear_modulus, &objects)
 }
 
 /// The front of the deposit: the right edge of the last column of width d, contiguous from the
@@ -190,23 +203,7 @@ fn heap(friction_angle: f64, peak: f64, end: f64) -> (f64, f64) {
             ));
         }
     }
-    let mut w = common::scene(&format!(
-        r#"{{
-  "simulation": {{
-    "particle_radius": {r}, "end_time": 1,
-    "pressure": {{ "method": "dfsph" }},
-    "periodic": {{ "z": [0, {lz}] }}
-  }},
-  "materials": {{
-    "sand": {{ "density": 1600,
-      "granular": {{ "method": "drucker_prager", "friction_angle": {friction_angle}, "shear_modulus": 50000 }} }}
-  }},
-  "objects": [ {} ]
-}}"#,
-        objects.join(",\n"),
-        r = D / 2.0,
-    ))
-    .world;
+    let mut w = sand_world(friction_angle, 5e4, &objects);
     while w.time < end - 1e-9 {
         w.step((end - w.time) as Real)
             .unwrap_or_else(|e| panic!("{e}"));

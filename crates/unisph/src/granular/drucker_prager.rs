@@ -18,22 +18,18 @@
 //!   plastic shear strain γ̄ grows by (√J₂ − r)/G (the engineering shear strain γ of a simple
 //!   shear). p̄ is the last step's pressure after two Shepard passes over the grains: the solve's
 //!   pressure carries a mode that alternates layer by layer and moves nothing (the pressure
-//!   gradient's null mode; in a resting layer every second layer reads 0.6 and 1.3 of
-//!   hydrostatic, the second from the top nearly 0), which would otherwise set the yield radius;
-//!   each pass leaves about 0.4 of it;
+//!   gradient's null mode), which would otherwise set the yield radius; each pass leaves about
+//!   0.4 of it;
 //! - the stress divergence a_i += (1/ρ₀_i) Σ_j (s_i L_i + s_j L_j) V_j ∇W_ij, the adjoint of the
-//!   corrected strain rate: the stress's power Σ V s:∇v is then exactly the work of these forces,
-//!   and a resting layer settles. With the uncorrected pair sum, the two disagree wherever L ≠ I,
-//!   and a resting layer pumped itself up (v_rms 1 cm/s, rising, at φ = 89.9°). At walls the
-//!   normal part of s_i pushes as the pressure does (the tangential wall traction is the wall
+//!   corrected strain rate: the stress's power Σ V s:∇v is then exactly the work of these forces
+//!   (the uncorrected pair sum is not, wherever L ≠ I, and a resting layer gains energy). At walls
+//!   the normal part of s_i pushes as the pressure does (the tangential wall traction is the wall
 //!   friction's);
 //! - a numerical damping of the particle-scale noise: the Morris Laplacian of
 //!   `viscosity::standard` with ν_d = ζ c_s h, c_s = √(G/ρ₀), applied not to v_i − v_j but to
 //!   what the two corrected gradients do not predict of it, v_i − v_j − ½(∇v_i + ∇v_j)(x_i − x_j),
-//!   which vanishes for any quadratic velocity field. A flow then feels no viscosity: the plain
-//!   Morris term at ζ = 0.1 (about 9 Pa·s in the tests' sand) held a 45° heap at 31–32° while it
-//!   still crept, above the 28.7° the cone allows, and cut the runout of a collapsing column by
-//!   a tenth (0.45 against 0.50–0.525).
+//!   which vanishes for any quadratic velocity field: a flow feels no viscosity (a plain Morris
+//!   viscosity of this size holds a heap steeper than the cone allows).
 //!
 //! The cone needs the pressure as a stress, not only its gradient: the stage asks the pressure
 //! solve for a pressure accurate to 1/25 of a layer's weight
@@ -395,13 +391,12 @@ fn correction(m: &Mat3) -> Mat3 {
 }
 
 /// Largest eigenvalue of the gradient correction L (see the module notes): M's eigenvalues are
-/// floored at its inverse. With the clamp relative to the largest eigenvalue alone, L reached
-/// tens at loose surface grains, and a heap shot grains off at 25 m/s.
+/// floored at its inverse, so that loose surface grains, whose M is nearly singular, feel no
+/// amplified stress.
 const MAX_CORRECTION: Real = 2.0;
 
-/// Shepard passes that smooth the pressure for the yield cone (see the module notes). Measured
-/// with the plain Morris damping: with none, a 45° heap of φ = 30° slumped to 23–26° by 1 s and
-/// kept creeping; with two it stood at 30–31°.
+/// Shepard passes that smooth the pressure for the yield cone (see the module notes): each leaves
+/// about 0.4 of the layer-alternating mode.
 const SMOOTHING_PASSES: usize = 2;
 
 /// The pressure's accuracy the cone asks of the solve, in weights of one particle layer.

@@ -95,9 +95,8 @@ pub const MIN_DENSITY_ERROR: Real = 1e-6;
 /// ρ₀ |g| d (`None`: `tolerance` as the scene gives it). A pressure error δp leaves a compression of
 /// about δp Δt² /(ρ₀ d²) after a step, so the error stays below the request when the solve meets
 /// layers × |g| Δt²/d: at a small Δt the scene's tolerance lets the pressure, which moves the
-/// fluid only through Δt² ∇p, swing by many times the weight of a layer from step to step (a resting
-/// sand layer at Δt = 0.36 ms and 0.01 %: ±60 % of hydrostatic; at 0.001 %: ±6 %). Never below
-/// [`MIN_DENSITY_ERROR`] nor above `tolerance`; without gravity, `tolerance`.
+/// fluid only through Δt² ∇p, swing by many times the weight of a layer from step to step. Never
+/// below [`MIN_DENSITY_ERROR`] nor above `tolerance`; without gravity, `tolerance`.
 pub fn accurate_density_tolerance(
     tolerance: Real,
     layers: Option<Real>,
