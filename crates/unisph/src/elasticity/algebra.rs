@@ -121,12 +121,18 @@ pub const CORRECTION_CONDITION: Real = 0.05;
 /// Inverse of the symmetric positive semi-definite `m`, with eigenvalues clamped from below to
 /// `CORRECTION_CONDITION` times the largest; whether it clamped.
 pub(crate) fn regularised_inverse(m: &Mat3) -> (Mat3, bool) {
+    floored_inverse(m, 0.0)
+}
+
+/// [`regularised_inverse`] with the eigenvalues also clamped from below to `least` (the granular
+/// correction's bound on L's amplification); zero for a zero or NaN `m`.
+pub(crate) fn floored_inverse(m: &Mat3, least: Real) -> (Mat3, bool) {
     let (vals, vecs) = symmetric_eigen(m);
     let top = vals.max_element();
     if top.is_nan() || top <= 0.0 {
         return (Mat3::ZERO, true);
     }
-    let floor = CORRECTION_CONDITION * top;
+    let floor = (CORRECTION_CONDITION * top).max(least);
     let mut clamped = false;
     let inv = Vec3::new(vals.x, vals.y, vals.z).to_array().map(|l| {
         if l < floor {

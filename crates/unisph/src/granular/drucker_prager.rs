@@ -53,7 +53,7 @@
 
 use rayon::prelude::*;
 
-use crate::elasticity::algebra::{deviator, double_dot, norm, outer, symmetric_eigen};
+use crate::elasticity::algebra::{deviator, double_dot, floored_inverse, norm, outer};
 use crate::elasticity::CORRECTION_CONDITION;
 use crate::field::{FieldKind, FieldSpec, FieldValues};
 use crate::kernel::Kernel;
@@ -380,14 +380,7 @@ fn correction(m: &Mat3) -> Mat3 {
             return inverse;
         }
     }
-    let (values, vectors) = symmetric_eigen(m);
-    let top = values.max_element();
-    if top.is_nan() || top <= 0.0 {
-        return Mat3::ZERO;
-    }
-    let floor = (CORRECTION_CONDITION * top).max(1.0 / MAX_CORRECTION);
-    let inverse = values.to_array().map(|l| 1.0 / l.max(floor));
-    vectors * Mat3::from_diagonal(Vec3::from_array(inverse)) * vectors.transpose()
+    floored_inverse(m, 1.0 / MAX_CORRECTION).0
 }
 
 /// Largest eigenvalue of the gradient correction L (see the module notes): M's eigenvalues are
