@@ -225,6 +225,12 @@ pub fn run(opts: &Options) -> ExitCode {
             return fail(BAD_INPUT, format!("--threads: {e}"));
         }
     }
+    // The whole run on a worker of the pool, so that no step waits for a hand-over to it
+    // (`World::step`).
+    rayon::scope(|_| run_on_pool(opts))
+}
+
+fn run_on_pool(opts: &Options) -> ExitCode {
     let mut built = match load(&opts.scene) {
         Ok(b) => b,
         Err(code) => return code,
