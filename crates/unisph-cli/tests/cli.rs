@@ -271,6 +271,56 @@ fn malformed_scenes_are_refused_with_their_path() {
             ),
             vec!["materials.water.viscosity.dynamic_viscosity"],
         ),
+        // Strict JSON (issue 23, defects 5–7): serde_json alone read the first document and
+        // ignored what followed, kept the last of two equal keys, and read the scene from an
+        // array by position.
+        (
+            "text_after_the_scene",
+            format!("{VALID} x"),
+            vec!["text after the scene's object at line 8"],
+        ),
+        (
+            "a_second_document",
+            format!("{VALID}\n{VALID}"),
+            vec!["text after the scene's object at line 9 column 1"],
+        ),
+        (
+            "duplicate_method",
+            variant(
+                r#""method": "wcsph""#,
+                r#""method": "dfsph", "method": "wcsph""#,
+            ),
+            vec!["simulation.pressure.method", "duplicate key `method`"],
+        ),
+        (
+            "duplicate_object_type",
+            variant(
+                r#"{ "type": "box_container""#,
+                r#"{ "type": "box_container", "type": "box_container""#,
+            ),
+            vec!["objects[1].type", "duplicate key `type`"],
+        ),
+        (
+            "duplicate_material",
+            variant(
+                r#""water": { "density": 1000 }"#,
+                r#""water": { "density": 1000 }, "water": { "density": 2000 }"#,
+            ),
+            vec!["materials.water", "duplicate key `water`"],
+        ),
+        (
+            "scene_in_an_array",
+            format!("[{VALID}]"),
+            vec!["invalid type: an array, expected a scene object"],
+        ),
+        (
+            "material_as_an_array",
+            variant(
+                r#""water": { "density": 1000 }"#,
+                r#""water": { "density": 1000 }, "w": [1000]"#,
+            ),
+            vec!["materials.w", "expected a material object"],
+        ),
     ];
     assert!(cases.len() >= 10);
     for (name, text, needles) in &cases {

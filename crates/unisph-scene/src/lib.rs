@@ -10,6 +10,7 @@ mod error;
 pub mod obj;
 pub mod sample;
 pub mod schema;
+mod strict;
 
 pub use build::{build, Built, RunConfig, Summary, START_OVERLAP};
 pub use error::SceneError;

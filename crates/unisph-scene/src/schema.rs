@@ -465,6 +465,7 @@ pub(crate) fn typed<T: DeserializeOwned>(v: &Value, path: &str) -> Result<T, Sce
 
 /// Parse scene text (JSON) into a [`Scene`], with path-naming errors.
 pub fn parse(text: &str) -> Result<Scene, SceneError> {
+    crate::strict::check(text)?;
     let de = &mut serde_json::Deserializer::from_str(text);
     let scene: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
