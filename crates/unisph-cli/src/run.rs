@@ -243,10 +243,11 @@ fn run_on_pool(opts: &Options) -> ExitCode {
         );
     }
     if let Some(t) = opts.end_time {
-        if !(t.is_finite() && t > 0.0) {
+        let dt_min = built.world.settings.time_step.min;
+        if !(t.is_finite() && t >= dt_min as f64) {
             return fail(
                 BAD_INPUT,
-                format!("--end-time: expected a positive number of seconds, found {t}"),
+                format!("--end-time: expected at least one step of time_step.min = {dt_min:e} s, found {t:e} s"),
             );
         }
         built.config.end_time = t;

@@ -321,6 +321,58 @@ fn malformed_scenes_are_refused_with_their_path() {
             ),
             vec!["materials.w", "expected a material object"],
         ),
+        // Numbers out of range where they are read (issue 23, defects 4, 10, 11): each passed
+        // `check`, and `run` then stepped with Δt = 0 for ever (frame_rate 1e308), below
+        // time_step.min (9e15), or blew up (density 1e308, periodic bounds that became ∞ or NaN).
+        (
+            "frame_rate_1e308",
+            variant(
+                r#""end_time": 0.1"#,
+                r#""end_time": 0.1, "frame_rate": 1e308"#,
+            ),
+            vec![
+                "simulation.frame_rate",
+                "at most 1/time_step.min = 1e7 frames per second",
+                "found 1e308",
+            ],
+        ),
+        (
+            "frame_rate_9e15",
+            variant(
+                r#""end_time": 0.1"#,
+                r#""end_time": 0.1, "frame_rate": 9e15"#,
+            ),
+            vec!["simulation.frame_rate", "found 9e15"],
+        ),
+        (
+            "end_time_below_a_step",
+            variant(r#""end_time": 0.1"#, r#""end_time": 1e-300"#),
+            vec![
+                "simulation.end_time",
+                "at least one step of time_step.min = 1e-7 s",
+            ],
+        ),
+        (
+            "density_1e308",
+            variant(r#""density": 1000"#, r#""density": 1e308"#),
+            vec!["materials.water.density", "at most 1e5 kg/m³, found 1e308"],
+        ),
+        (
+            "periodic_period_infinite",
+            variant(
+                r#""end_time": 0.1"#,
+                r#""end_time": 0.1, "periodic": { "x": [-1e308, 1e308] }"#,
+            ),
+            vec!["simulation.periodic.x", "found [-1e308, 1e308]"],
+        ),
+        (
+            "periodic_bound_beyond_f32",
+            variant(
+                r#""end_time": 0.1"#,
+                r#""end_time": 0.1, "periodic": { "x": [0, 1e300] }"#,
+            ),
+            vec!["simulation.periodic.x", "within ±10000 m"],
+        ),
     ];
     assert!(cases.len() >= 10);
     for (name, text, needles) in &cases {
@@ -356,6 +408,26 @@ fn malformed_scenes_are_refused_with_their_path() {
             );
         }
     }
+    // An end time shorter than the smallest step stepped for ever (issue 23, defect 10).
+    let ok = dir.path().join("valid.json");
+    std::fs::write(&ok, VALID).unwrap();
+    let out_dir = dir.path().join("out_end_time");
+    let out = unisph(&[
+        "run",
+        ok.to_str().unwrap(),
+        "--end-time",
+        "1e-300",
+        "-o",
+        out_dir.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(
+            "--end-time: expected at least one step of time_step.min = 1e-7 s, found 1e-300 s"
+        ),
+        "{stderr}"
+    );
     // A missing scene file is bad input too.
     let out = unisph(&["check", "/nonexistent/scene.json"]);
     assert_eq!(out.status.code(), Some(2));

@@ -4,6 +4,16 @@ use unisph::{Real, Vec3};
 
 use crate::error::{join, SceneError};
 
+/// `v` as a message shows it: plain in [1e-4, 1e6), else in scientific notation (1e308 had 309
+/// digits).
+pub(crate) fn number(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 pub(crate) fn positive(path: &str, v: f64) -> Result<f64, SceneError> {
     if v.is_finite() && v > 0.0 {
         Ok(v)

@@ -19,7 +19,7 @@ use unisph::{Real, World};
 use crate::blocks;
 use crate::error::{join, SceneError};
 use crate::schema::{Format, KernelName, PeriodicAxes, Scene, Simulation};
-use checks::{dedup, finite3, positive, up_axis, vec3};
+use checks::{dedup, finite3, number, positive, up_axis, vec3};
 
 /// What a run needs beside the world.
 #[derive(Debug, Clone)]
@@ -109,6 +109,31 @@ fn simulation(sim: &Simulation) -> Result<Sim, SceneError> {
     let frame_rate = positive("simulation.frame_rate", sim.frame_rate)?;
     let gravity = finite3("simulation.gravity", sim.gravity)?;
     let time_step = time_step(sim)?;
+    // A run that cannot take a step of at least time_step.min between frames, or before its end,
+    // stepped by Δt far below it (frame_rate 9e15: 1e-16 s) or not at all (1e308: Δt = 0 for
+    // ever).
+    let dt_min = sim.time_step.min;
+    if 1.0 / frame_rate < dt_min {
+        return Err(SceneError::at(
+            "simulation.frame_rate",
+            format!(
+                "expected at most 1/time_step.min = {} frames per second (a frame every {} s or longer), found {}",
+                number(1.0 / dt_min),
+                number(dt_min),
+                number(frame_rate)
+            ),
+        ));
+    }
+    if end_time < dt_min {
+        return Err(SceneError::at(
+            "simulation.end_time",
+            format!(
+                "expected at least one step of time_step.min = {} s, found {}",
+                number(dt_min),
+                number(end_time)
+            ),
+        ));
+    }
     let max_speed = positive("simulation.max_speed", sim.max_speed)?;
     let contact_distance = sim.contact_distance;
     if !(contact_distance.is_finite() && (0.0..1.0).contains(&contact_distance)) {
@@ -164,6 +189,13 @@ fn time_step(sim: &Simulation) -> Result<TimeStepSettings, SceneError> {
     })
 }
 
+/// The largest rest density accepted (kg/m³).
+const MAX_DENSITY: f64 = 1e5;
+
+/// Coordinates (m) are read as f32: beyond this many particle spacings from the origin a
+/// position's rounding exceeds 1 % of d.
+const MAX_COORDINATE_SPACINGS: f64 = 1e5;
+
 /// What puts a material's methods in place: (material, rank, install).
 type Installs = Vec<(u16, u32, unisph::stage::Install)>;
 
@@ -184,6 +216,14 @@ fn materials(scene: &Scene) -> Result<(Vec<Material>, Installs), SceneError> {
         let path = format!("materials.{name}");
         let block = crate::schema::material(value, &path)?;
         let density = positive(&join(&path, "density"), block.density)?;
+        // The densest solids are near 2.3e4 kg/m³; a density of 1e308 gave particle masses of
+        // ∞ in f32 and blew up at the first step.
+        if density > MAX_DENSITY {
+            return Err(SceneError::at(
+                join(&path, "density"),
+                format!("expected at most {MAX_DENSITY:e} kg/m³, found {density:e}"),
+            ));
+        }
         let xsph = block.xsph;
         if !(xsph.is_finite() && (0.0..=1.0).contains(&xsph)) {
             return Err(SceneError::at(
@@ -450,6 +490,19 @@ fn periodic_axes(axes: &PeriodicAxes, d: f64, h: f64) -> Result<Periodic, SceneE
             return Err(SceneError::at(
                 &path,
                 format!("expected [min, max] with min < max, found [{lo}, {hi}]"),
+            ));
+        }
+        // [-1e308, 1e308] had a period of ∞ and became [-inf, NaN]; [0, 1e300] became [0, inf].
+        let reach = MAX_COORDINATE_SPACINGS * d;
+        if lo.abs().max(hi.abs()) > reach {
+            return Err(SceneError::at(
+                &path,
+                format!(
+                    "expected bounds within ±{} m (10⁵ particle spacings of the origin, beyond which positions lose their precision), found [{}, {}]",
+                    number(reach),
+                    number(lo),
+                    number(hi)
+                ),
             ));
         }
         let cells = (hi - lo) / d;
