@@ -42,11 +42,19 @@ enum Command {
         /// Write one CSV line per step (time, Δt, solver iterations and errors) to this file.
         #[arg(long, value_name = "FILE")]
         log_steps: Option<PathBuf>,
+        /// Refuse a scene that would need more memory than this (bytes, or with K, M, G, T)
+        /// [default: the memory available when it starts].
+        #[arg(long, value_name = "SIZE", value_parser = run::parse_size)]
+        max_memory: Option<u64>,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
         /// Scene file (JSON).
         scene: PathBuf,
+        /// Refuse a scene that would need more memory than this (bytes, or with K, M, G, T)
+        /// [default: the memory available now].
+        #[arg(long, value_name = "SIZE", value_parser = run::parse_size)]
+        max_memory: Option<u64>,
     },
     /// Print the JSON Schema of scene files.
     Schema,
@@ -95,6 +103,7 @@ fn main() -> ExitCode {
             threads,
             profile,
             log_steps,
+            max_memory,
         } => run::run(&run::Options {
             scene,
             output,
@@ -102,8 +111,9 @@ fn main() -> ExitCode {
             threads,
             profile,
             log_steps,
+            max_memory,
         }),
-        Command::Check { scene } => run::check(&scene),
+        Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {
             print!("validation cases:\n{}", validate::list());
             ExitCode::SUCCESS

@@ -16,6 +16,56 @@ pub struct Options {
     pub threads: Option<usize>,
     pub profile: bool,
     pub log_steps: Option<PathBuf>,
+    pub max_memory: Option<u64>,
+}
+
+/// A size in bytes: a number, optionally followed by K, M, G or T (powers of 1024; `KiB`, `GB`
+/// and the like read the same).
+pub fn parse_size(text: &str) -> Result<u64, String> {
+    let t = text.trim();
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let scale: f64 = match unit
+        .trim()
+        .to_ascii_uppercase()
+        .trim_end_matches('B')
+        .trim_end_matches('I')
+    {
+        "" => 1.0,
+        "K" => 1024.0,
+        "M" => 1024.0 * 1024.0,
+        "G" => 1024.0 * 1024.0 * 1024.0,
+        "T" => 1024.0 * 1024.0 * 1024.0 * 1024.0,
+        _ => {
+            return Err(format!(
+                "expected a size such as 8G, 512M or 1000000 (bytes), found `{text}`"
+            ))
+        }
+    };
+    match num.parse::<f64>() {
+        Ok(v) if v > 0.0 && (v * scale) < u64::MAX as f64 => Ok((v * scale) as u64),
+        _ => Err(format!(
+            "expected a positive size such as 8G, 512M or 1000000 (bytes), found `{text}`"
+        )),
+    }
+}
+
+/// Use `n` worker threads for the whole process; more than four per core is refused
+/// (`--threads 100000` spawned threads until it was stopped).
+pub fn use_threads(n: usize) -> Result<(), String> {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    if n == 0 || n > 4 * cores {
+        return Err(format!(
+            "--threads: expected 1 to {} (four per core of the {cores} here), found {n}",
+            4 * cores
+        ));
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global()
+        .map_err(|e| format!("--threads: {e}"))
 }
 
 fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
@@ -23,12 +73,29 @@ fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
     ExitCode::from(code)
 }
 
-fn load(scene: &Path) -> Result<Built, ExitCode> {
-    unisph_scene::load(scene).map_err(|e| fail(BAD_INPUT, e))
+/// Load the scene, refusing it when its objects (counted before they are sampled) or, once
+/// built, the run's estimate would need more than `max_memory` (default: what is available now).
+fn load(scene: &Path, max_memory: Option<u64>) -> Result<Built, ExitCode> {
+    let built = unisph_scene::load_within(scene, max_memory).map_err(|e| fail(BAD_INPUT, e))?;
+    let limit = max_memory.or_else(unisph_scene::available_memory);
+    let estimate = built.world.estimated_memory() as u64;
+    if let Some(limit) = limit.filter(|&l| estimate > l) {
+        return Err(fail(
+            BAD_INPUT,
+            format!(
+                "{}: the run would need about {:.1} MiB, more than the {:.1} MiB {} (make the scene smaller or the particle_radius larger)",
+                scene.display(),
+                estimate as f64 / 1048576.0,
+                limit as f64 / 1048576.0,
+                if max_memory.is_some() { "given by --max-memory" } else { "available on this machine" }
+            ),
+        ));
+    }
+    Ok(built)
 }
 
-pub fn check(scene: &Path) -> ExitCode {
-    let built = match load(scene) {
+pub fn check(scene: &Path, max_memory: Option<u64>) -> ExitCode {
+    let built = match load(scene, max_memory) {
         Ok(b) => b,
         Err(code) => return code,
     };
@@ -212,17 +279,8 @@ fn peak_rss() -> Option<u64> {
 
 pub fn run(opts: &Options) -> ExitCode {
     if let Some(n) = opts.threads {
-        if n == 0 {
-            return fail(
-                BAD_INPUT,
-                "--threads: expected a positive number of threads, found 0",
-            );
-        }
-        if let Err(e) = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-        {
-            return fail(BAD_INPUT, format!("--threads: {e}"));
+        if let Err(e) = use_threads(n) {
+            return fail(BAD_INPUT, e);
         }
     }
     // The whole run on a worker of the pool, so that no step waits for a hand-over to it
@@ -231,7 +289,7 @@ pub fn run(opts: &Options) -> ExitCode {
 }
 
 fn run_on_pool(opts: &Options) -> ExitCode {
-    let mut built = match load(&opts.scene) {
+    let mut built = match load(&opts.scene, opts.max_memory) {
         Ok(b) => b,
         Err(code) => return code,
     };

@@ -81,16 +81,8 @@ pub fn validate(opts: &Options) -> ExitCode {
         );
     };
     if let Some(n) = opts.threads {
-        if n == 0
-            || rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build_global()
-                .is_err()
-        {
-            return fail(
-                BAD_INPUT,
-                "--threads: expected a positive number of threads",
-            );
+        if let Err(e) = crate::run::use_threads(n) {
+            return fail(BAD_INPUT, e);
         }
     }
     let dir = opts.cases.join(case.name);

@@ -408,9 +408,107 @@ fn malformed_scenes_are_refused_with_their_path() {
             );
         }
     }
-    // An end time shorter than the smallest step stepped for ever (issue 23, defect 10).
+    // Sizes counted before anything is allocated (issue 23, defects 1–3, 8, 9, 15): each
+    // panicked on a capacity overflow, aborted on a failed allocation, wrapped an integer, read a
+    // device until killed, or blocked for ever. Each is refused at once, with the object's path.
+    let fifo = dir.path().join("fifo.obj");
+    let made = Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .map(|s| s.success());
+    std::os::unix::fs::symlink("/dev/urandom", dir.path().join("urandom.obj")).unwrap();
+    std::fs::write(
+        dir.path().join("huge_triangle.obj"),
+        "v 0 0 0\nv 2000000 0 0\nv 0 2000000 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    let mut sizes: Vec<(&str, String, Vec<&str>)> = vec![
+        (
+            "block_to_1e308",
+            variant(r#""max": [0.5, 0.5, 0.5]"#, r#""max": [1e308, 0.2, 0.2]"#),
+            vec!["objects[0]", "inf particles", "the most unisph indexes"],
+        ),
+        (
+            "block_beyond_2_to_53",
+            variant(
+                r#""max": [0.5, 0.5, 0.5]"#,
+                r#""max": [0.2, 9007199254740993, 0.2]"#,
+            ),
+            vec!["objects[0]", "particles"],
+        ),
+        (
+            "radius_1e-5",
+            variant(r#""particle_radius": 0.05"#, r#""particle_radius": 1e-5"#),
+            vec!["objects[0]", "1.562e13 particles"],
+        ),
+        (
+            "container_to_1e308",
+            variant(r#""max": [1, 1, 1]"#, r#""max": [1e308, 1e308, 1e308]"#),
+            vec!["objects[1]", "inf wall samples"],
+        ),
+        (
+            "a_triangle_of_2e6_m",
+            mesh("huge_triangle.obj"),
+            vec!["objects[1]", "wall samples"],
+        ),
+        (
+            "mesh_from_a_device",
+            mesh("urandom.obj"),
+            vec!["objects[1].path", "not a regular file"],
+        ),
+    ];
+    if made.unwrap_or(false) {
+        sizes.push((
+            "mesh_from_a_fifo",
+            mesh("fifo.obj"),
+            vec!["objects[1].path", "not a regular file"],
+        ));
+    }
+    for (name, text, needles) in &sizes {
+        let path = dir.path().join(format!("{name}.json"));
+        std::fs::write(&path, text).unwrap();
+        let start = std::time::Instant::now();
+        let out = unisph(&["check", path.to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert!(
+            start.elapsed().as_secs_f64() < 2.0,
+            "{name}: {:?}",
+            start.elapsed()
+        );
+        for needle in needles {
+            assert!(
+                stderr.contains(needle),
+                "{name}: expected `{needle}` in: {stderr}"
+            );
+        }
+    }
+    // A scene within the machine's memory but beyond --max-memory, and a sensible thread count.
     let ok = dir.path().join("valid.json");
     std::fs::write(&ok, VALID).unwrap();
+    let out = unisph(&["check", ok.to_str().unwrap(), "--max-memory", "64K"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("objects[0]: this object alone is 125 particles")
+            && stderr.contains("more than the 64 KiB given by --max-memory"),
+        "{stderr}"
+    );
+    let out = unisph(&[
+        "run",
+        ok.to_str().unwrap(),
+        "--threads",
+        "100000",
+        "-o",
+        dir.path().join("out_threads").to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--threads: expected 1 to") && stderr.contains("found 100000"),
+        "{stderr}"
+    );
+    // An end time shorter than the smallest step stepped for ever (issue 23, defect 10).
     let out_dir = dir.path().join("out_end_time");
     let out = unisph(&[
         "run",

@@ -12,7 +12,7 @@ pub mod sample;
 pub mod schema;
 mod strict;
 
-pub use build::{build, Built, RunConfig, Summary, START_OVERLAP};
+pub use build::{available_memory, build, build_within, Built, RunConfig, Summary, START_OVERLAP};
 pub use error::SceneError;
 pub use schema::Scene;
 
@@ -20,6 +20,12 @@ use std::path::Path;
 
 /// Read, parse and validate a scene file, then build its world.
 pub fn load(path: &Path) -> Result<Built, SceneError> {
+    load_within(path, None)
+}
+
+/// [`load`], refusing a scene that would need more than `max_memory` bytes (`None`: the memory
+/// available now).
+pub fn load_within(path: &Path, max_memory: Option<u64>) -> Result<Built, SceneError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path)
         .map_err(|e| SceneError::new(&file, "", format!("cannot read the scene file: {e}")))?;
@@ -29,7 +35,7 @@ pub fn load(path: &Path) -> Result<Built, SceneError> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "scene".into());
-    build(&scene, dir, &name).map_err(|e| e.in_file(&file))
+    build_within(&scene, dir, &name, max_memory).map_err(|e| e.in_file(&file))
 }
 
 /// The JSON Schema of scene files, pretty-printed.

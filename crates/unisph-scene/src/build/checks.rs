@@ -4,11 +4,15 @@ use unisph::{Real, Vec3};
 
 use crate::error::{join, SceneError};
 
-/// `v` as a message shows it: plain in [1e-4, 1e6), else in scientific notation (1e308 had 309
-/// digits).
+/// `v` as a message shows it: plain in [1e-4, 1e6), else in scientific notation with four
+/// significant digits (1e308 had 309 digits).
 pub(crate) fn number(v: f64) -> String {
     if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
-        format!("{v:e}")
+        // Four significant digits, without trailing zeros: 2.147e9, 1e308.
+        let s = format!("{v:.3e}");
+        let (mantissa, exponent) = s.split_once('e').unwrap_or((&s, "0"));
+        let mantissa = mantissa.trim_end_matches('0').trim_end_matches('.');
+        format!("{mantissa}e{exponent}")
     } else {
         format!("{v}")
     }

@@ -1,6 +1,8 @@
 //! Validate a parsed scene and build its world: the simulation settings here, the objects in
 //! `objects.rs`, the method blocks through the methods' own declarations (`blocks.rs`).
 
+mod budget;
+pub use budget::available_memory;
 mod checks;
 mod objects;
 mod rigid;
@@ -260,6 +262,17 @@ fn materials(scene: &Scene) -> Result<(Vec<Material>, Installs), SceneError> {
 
 /// Validate `scene` and build its world; mesh paths are relative to `dir`.
 pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError> {
+    build_within(scene, dir, name, None)
+}
+
+/// [`build`], refusing a scene whose objects would need more than `max_memory` bytes (`None`:
+/// the memory available now), counted before any is sampled.
+pub fn build_within(
+    scene: &Scene,
+    dir: &Path,
+    name: &str,
+    max_memory: Option<u64>,
+) -> Result<Built, SceneError> {
     let sim = simulation(&scene.simulation)?;
     let (pressure, pressure_args) =
         blocks::pressure(&scene.simulation.pressure, "simulation.pressure")?;
@@ -273,6 +286,7 @@ pub fn build(scene: &Scene, dir: &Path, name: &str) -> Result<Built, SceneError>
         up,
         lattice_walls: implicit,
         periodic: &sim.periodic,
+        max_memory,
     };
     let sampled = objects::sample_objects(&scene.objects, &how)?;
     let g = sim.gravity.iter().map(|x| x * x).sum::<f64>().sqrt();

@@ -9,6 +9,7 @@ use unisph::periodic::Periodic;
 use unisph::world::{Material, Walls};
 use unisph::{Real, Vec3};
 
+use super::budget::{self, Budget};
 use super::checks::{finite3, ordered_box, positive, vec3};
 use crate::error::{join, SceneError};
 use crate::sample;
@@ -36,6 +37,8 @@ pub(crate) struct Sampled {
     pub low: f64,
     pub high: f64,
     pub fastest: f64,
+    /// What the objects will cost, counted before each is sampled.
+    pub budget: Budget,
 }
 
 /// How the objects are sampled.
@@ -49,6 +52,8 @@ pub(crate) struct Sampling<'a> {
     /// Box walls continue the fluid lattice (the implicit solvers).
     pub lattice_walls: bool,
     pub periodic: &'a Periodic,
+    /// Bytes the scene may take (`None`: the memory available now).
+    pub max_memory: Option<u64>,
 }
 
 /// Sample every object of the scene.
@@ -63,6 +68,7 @@ pub(crate) fn sample_objects(
         counts: vec![0; how.materials.len()],
         low: f64::INFINITY,
         high: f64::NEG_INFINITY,
+        budget: Budget::new(how.max_memory),
         ..Sampled::default()
     };
     for (i, value) in objects.iter().enumerate() {
@@ -99,6 +105,8 @@ fn fluid_block(
     finite3(&join(path, "velocity"), b.velocity)?;
     let mat = material_index(how.materials, &b.material, path, false)?;
     let d = how.spacing;
+    out.budget
+        .take(path, budget::box_points(b.min, b.max, d), 0.0)?;
     let pts = sample::fill_box(b.min, b.max, d);
     if pts.is_empty() {
         return Err(SceneError::at(
@@ -140,6 +148,11 @@ fn box_container(
     // measured closer to ρ₀ g (H − y) with them (worst layer 4.4 % against 6.2 % with lattice
     // volumes, tests/wcsph.rs).
     let d = how.spacing;
+    out.budget.take(
+        path,
+        0.0,
+        budget::container_points(b.min, b.max, d, b.layers),
+    )?;
     let pts = sample::box_container(b.min, b.max, d, d, b.layers, b.open_top.then_some(how.up));
     // The fluid side of a container wall is its inner box: the nearest point of it.
     let surfaces = pts.iter().map(|p| {
@@ -176,6 +189,8 @@ fn wall_block(
     ordered_box(path, w.min, w.max)?;
     let velocity = vec3(finite3(&join(path, "velocity"), w.velocity)?);
     let d = how.spacing;
+    out.budget
+        .take(path, 0.0, budget::box_points(w.min, w.max, d))?;
     let pts = sample::fill_box(w.min, w.max, d);
     if pts.is_empty() {
         return Err(SceneError::at(
@@ -210,6 +225,8 @@ fn mesh_wall(
     out: &mut Sampled,
 ) -> Result<(), SceneError> {
     let mesh = load_mesh(how.dir, &m.path, m.scale, m.translation, path)?;
+    out.budget
+        .take(path, 0.0, budget::mesh_points(&mesh, how.spacing))?;
     let pts = sample::mesh_surface(&mesh, how.spacing);
     // Mesh samples lie on the surface itself.
     push_walls(out, false, &pts, pts.iter().map(|_| WallSurface::default()));
@@ -225,6 +242,8 @@ fn elastic_block(
     ordered_box(path, b.min, b.max)?;
     let mat = material_index(how.materials, &b.material, path, true)?;
     let d = how.spacing;
+    out.budget
+        .take(path, budget::box_points(b.min, b.max, d), 0.0)?;
     let pts = sample::fill_box(b.min, b.max, d);
     if pts.is_empty() {
         return Err(SceneError::at(
@@ -244,6 +263,8 @@ fn elastic_mesh(
     let mat = material_index(how.materials, &m.material, path, true)?;
     let mesh = load_mesh(how.dir, &m.path, m.scale, m.translation, path)?;
     let d = how.spacing;
+    out.budget
+        .take(path, budget::mesh_box_points(&mesh, d), 0.0)?;
     let pts = sample::fill_mesh(&mesh, d)
         .map_err(|e| SceneError::at(join(path, "path"), format!("{}: {e}", m.path)))?;
     if pts.is_empty() {
@@ -304,6 +325,9 @@ fn material_index(
     }
 }
 
+/// The largest OBJ file read (bytes): 30 M triangles.
+const MAX_MESH_BYTES: u64 = 1 << 30;
+
 /// Read and parse the OBJ file of `path`.path, scaled and translated.
 pub(crate) fn load_mesh(
     dir: &Path,
@@ -315,6 +339,34 @@ pub(crate) fn load_mesh(
     let scale = positive(&join(path, "scale"), scale)?;
     let t = finite3(&join(path, "translation"), translation)?;
     let mesh_path = dir.join(file);
+    // A device or a pipe is read until it ends, if ever (/dev/urandom: 1.9 GB before it was
+    // killed; a FIFO blocked for ever).
+    let meta = std::fs::metadata(&mesh_path).map_err(|e| {
+        SceneError::at(
+            join(path, "path"),
+            format!("cannot read mesh file {}: {e}", mesh_path.display()),
+        )
+    })?;
+    if !meta.is_file() {
+        return Err(SceneError::at(
+            join(path, "path"),
+            format!(
+                "{} is not a regular file (a mesh must be an OBJ file)",
+                mesh_path.display()
+            ),
+        ));
+    }
+    if meta.len() > MAX_MESH_BYTES {
+        return Err(SceneError::at(
+            join(path, "path"),
+            format!(
+                "{} is {} MiB, more than the {} MiB an OBJ mesh may be",
+                mesh_path.display(),
+                meta.len() >> 20,
+                MAX_MESH_BYTES >> 20
+            ),
+        ));
+    }
     let bytes = std::fs::read(&mesh_path).map_err(|e| {
         SceneError::at(
             join(path, "path"),
