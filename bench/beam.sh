@@ -92,6 +92,7 @@ json.dump(s, open(dst, "w"), indent=2)
 PYEOF
   echo "== unisph Peer 2018 beam: end time $end_time s, $threads threads, CG tolerance $tolerance, preconditioner $preconditioner, pressure $pressure"
   rm -rf "$out/unisph_beam"
+  rm -rf "$out/unisph_beam"  # runs refuse a folder holding an earlier run's frames
   "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/unisph_beam" --profile \
     --log-steps "$out/unisph_beam_steps.csv" >"$out/unisph_beam.log" 2>&1 \
     || { tail -30 "$out/unisph_beam.log" >&2; echo "unisph run failed: $out/unisph_beam.log" >&2; exit 1; }

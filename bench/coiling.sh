@@ -93,6 +93,7 @@ s["materials"]["honey"]["viscosity"] = v
 json.dump(s, open(dst, "w"), indent=2)
 EOF
     echo "== unisph $m to $t s, $threads threads"
+    rm -rf "$out/unisph_$m"  # runs refuse a folder holding an earlier run's frames
     "$bin" run "$scene" --end-time "$t" --threads "$threads" -o "$out/unisph_$m" --profile \
       >"$out/unisph_$m.log" 2>&1 || { tail -20 "$out/unisph_$m.log" >&2; exit 1; }
     "$py" - "$out/unisph_$m.log" "$m" "$out/unisph_$m" >>"$results" <<'EOF'

@@ -122,6 +122,7 @@ json.dump(s, open(dst, "w"), indent=2)
 EOF
   busy_warning unisph
   echo "== unisph DFSPH${solver:+ ($solver)}: r = $radius m, end time $end_time s, $threads threads${unisph_tolerance:+, density tolerance $unisph_tolerance %}"
+  rm -rf "$out/unisph"  # runs refuse a folder holding an earlier run's frames
   "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/unisph" --profile \
     >"$out/unisph.log" 2>&1 || { tail -30 "$out/unisph.log" >&2; echo "unisph run failed, log: $out/unisph.log" >&2; exit 1; }
   grep -E '^(done|  wall|  density solve|  divergence solve)' "$out/unisph.log" || true

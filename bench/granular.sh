@@ -45,6 +45,7 @@ json.dump(scene, open(f"{out}/granular_fluid.json", "w"), indent=2)
 PY
 for kind in sand fluid; do
   echo "== $kind"
+  rm -rf "$out/granular_run"  # runs refuse a folder holding an earlier run's frames
   "$bin" run "$out/granular_$kind.json" --end-time "$end_time" --threads "$threads" \
     -o "$out/granular_run" --profile 2>&1 | grep -E "ms per step|iterations per step|^  [a-z]|^    [a-z]"
 done

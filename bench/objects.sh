@@ -36,5 +36,6 @@ grep '^splash:' "$out/splash_objects.log"
 echo "== unisph: the same set-up"
 bin="$root/target/release/unisph"
 [ -x "$bin" ] || (cd "$root" && cargo build --release -p unisph-cli)
+rm -rf "$out/unisph_objects"  # runs refuse a folder holding an earlier run's frames
 "$bin" run "$out/unisph_objects.json" -o "$out/unisph_objects" --threads "$threads" 2>&1 \
   | tee "$out/unisph_objects.log" | grep -E "particles|rigid|done|wall|density solve|divergence solve"

@@ -60,6 +60,7 @@ s["simulation"]["pressure"]["solver"] = solver
 json.dump(s, open(dst, "w"), indent=2)
 EOF
     "$bin" check "$scene" >"$log.check" 2>&1 || { cat "$log.check" >&2; exit 1; }
+    rm -rf "$out/scaling_run"  # runs refuse a folder holding an earlier run's frames
     "$bin" run "$scene" --end-time "$end_time" --threads "$threads" -o "$out/scaling_run" \
       --profile >"$log" 2>&1 || { tail -20 "$log" >&2; echo "run failed: $log" >&2; exit 1; }
     python3 - "$log" "$r" "$solver" <<'EOF'

@@ -46,6 +46,10 @@ enum Command {
         /// [default: the memory available when it starts].
         #[arg(long, value_name = "SIZE", value_parser = run::parse_size)]
         max_memory: Option<u64>,
+        /// Replace the frames of an earlier run in the output folder (without it, such a
+        /// folder is refused).
+        #[arg(long)]
+        overwrite: bool,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
@@ -104,6 +108,7 @@ fn main() -> ExitCode {
             profile,
             log_steps,
             max_memory,
+            overwrite,
         } => run::run(&run::Options {
             scene,
             output,
@@ -112,6 +117,7 @@ fn main() -> ExitCode {
             profile,
             log_steps,
             max_memory,
+            overwrite,
         }),
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {

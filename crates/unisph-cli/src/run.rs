@@ -17,6 +17,7 @@ pub struct Options {
     pub profile: bool,
     pub log_steps: Option<PathBuf>,
     pub max_memory: Option<u64>,
+    pub overwrite: bool,
 }
 
 /// A size in bytes: a number, optionally followed by K, M, G or T (powers of 1024; `KiB`, `GB`
@@ -269,6 +270,56 @@ fn write_series(
     Ok(())
 }
 
+/// What a run writes into its output folder, besides partial writes.
+fn is_output(name: &str) -> bool {
+    matches!(name, "scene.json" | "bodies.csv" | "vtu" | "ply") || name.ends_with(".pvd")
+}
+
+/// Make `dir` ready for a run: the hidden partial files of a killed or failed write go, and the
+/// output of an earlier run is refused unless `overwrite`, which removes it (only what a run
+/// writes). Re-running into a folder kept the old run's later frames, unlisted in the new .pvd.
+fn prepare_output(dir: &Path, overwrite: bool) -> Result<(), String> {
+    if !dir.is_dir() {
+        return Ok(());
+    }
+    let io = |e: std::io::Error| format!("{}: {e}", dir.display());
+    for sub in [dir.to_path_buf(), dir.join("vtu"), dir.join("ply")] {
+        if sub.is_dir() {
+            unisph_io::remove_partial_writes(&sub).map_err(io)?;
+        }
+    }
+    let mut earlier: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok())
+        .filter(|e| is_output(&e.file_name().to_string_lossy()))
+        .map(|e| e.path())
+        .collect();
+    if earlier.is_empty() {
+        return Ok(());
+    }
+    earlier.sort();
+    if !overwrite {
+        let names: Vec<String> = earlier
+            .iter()
+            .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect();
+        return Err(format!(
+            "{}: holds the output of an earlier run ({}): pass --overwrite to replace it, or -o another folder",
+            dir.display(),
+            names.join(", ")
+        ));
+    }
+    for p in earlier {
+        if p.is_dir() {
+            std::fs::remove_dir_all(&p)
+        } else {
+            std::fs::remove_file(&p)
+        }
+        .map_err(io)?;
+    }
+    Ok(())
+}
+
 /// Peak resident memory of this process (bytes), where the OS tells.
 fn peak_rss() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -314,6 +365,9 @@ fn run_on_pool(opts: &Options) -> ExitCode {
         .output
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&built.config.name));
+    if let Err(e) = prepare_output(&dir, opts.overwrite) {
+        return fail(BAD_INPUT, e);
+    }
     let mut writer = match Writer::new(&dir, &built) {
         Ok(w) => w,
         Err(e) => {

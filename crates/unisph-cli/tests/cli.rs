@@ -1307,3 +1307,84 @@ fn granular_scenes_with_bad_parameters_are_refused() {
         );
     }
 }
+
+// Issue 23, defects 12–14 and 16: the output folder of a run, and a result that is physically
+// meaningless.
+#[test]
+fn output_folders_are_kept_apart_and_a_crushed_fluid_stops_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    // A scene named R&D wrote a .pvd with `file="vtu/R&D_000000.vtu"`, not XML.
+    let scene = dir.path().join("R&D.json");
+    std::fs::write(&scene, variant(r#""end_time": 0.1"#, r#""end_time": 0.04"#)).unwrap();
+    let out = dir.path().join("out");
+    let run = |extra: &[&str]| {
+        let mut args = vec!["run", scene.to_str().unwrap(), "-o", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        unisph(&args)
+    };
+    let first = run(&[]);
+    assert_eq!(
+        first.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let pvd = std::fs::read_to_string(out.join("R&D.pvd")).unwrap();
+    assert!(pvd.contains(r#"file="vtu/R&amp;D_000001.vtu""#), "{pvd}");
+    assert!(!pvd.contains("R&D"), "{pvd}");
+    // A killed write left a hidden partial frame; a frame of a longer earlier run stays unlisted.
+    std::fs::write(out.join("vtu/.R&D_000009.vtu.tmp"), b"partial").unwrap();
+    std::fs::write(out.join("vtu/R&D_000099.vtu"), b"from another run").unwrap();
+    let again = run(&[]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(again.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("holds the output of an earlier run") && stderr.contains("--overwrite"),
+        "{stderr}"
+    );
+    assert!(
+        !out.join("vtu/.R&D_000009.vtu.tmp").exists(),
+        "the partial write is removed at the next start"
+    );
+    assert!(
+        out.join("vtu/R&D_000099.vtu").exists(),
+        "nothing of the earlier run is removed without --overwrite"
+    );
+    let replaced = run(&["--overwrite"]);
+    assert_eq!(
+        replaced.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&replaced.stderr)
+    );
+    assert!(
+        !out.join("vtu/R&D_000099.vtu").exists(),
+        "--overwrite removes the earlier run's frames"
+    );
+    assert!(out.join("vtu/R&D_000001.vtu").exists());
+    // A speed of sound of 0.01 m/s ran to its end at 118 % mean compression with exit 0.
+    let soft = dir.path().join("soft.json");
+    std::fs::write(
+        &soft,
+        variant(
+            r#""method": "wcsph""#,
+            r#""method": "wcsph", "speed_of_sound": 0.01"#,
+        )
+        .replace(r#""end_time": 0.1"#, r#""end_time": 1"#),
+    )
+    .unwrap();
+    let start = std::time::Instant::now();
+    let crushed = unisph(&[
+        "run",
+        soft.to_str().unwrap(),
+        "-o",
+        dir.path().join("soft").to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&crushed.stderr);
+    assert_eq!(crushed.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("compressed beyond use") && stderr.contains("above the bound of 10 %"),
+        "{stderr}"
+    );
+    assert!(start.elapsed().as_secs_f64() < 2.0, "{:?}", start.elapsed());
+}

@@ -24,10 +24,49 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp"));
-    {
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_data()?;
+        std::fs::rename(&tmp, path)
+    })();
+    // A failed write (a full disk) left its partial file behind, and kept the disk full.
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path)
+    written
+}
+
+/// Remove what a killed run's `write_atomic` left in `dir`: its hidden `.*.tmp` files.
+pub fn remove_partial_writes(dir: &Path) -> std::io::Result<()> {
+    for entry in std::fs::read_dir(dir)? {
+        let entry = entry?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with('.') && name.ends_with(".tmp") && entry.file_type()?.is_file() {
+            std::fs::remove_file(entry.path())?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // A write that fails (here the rename, onto a folder; on a full disk the write itself)
+    // leaves no partial file behind, and a killed run's leftovers are found and removed.
+    #[test]
+    fn failed_and_killed_writes_leave_no_partial_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("frame.vtu");
+        std::fs::create_dir(&target).unwrap();
+        assert!(write_atomic(&target, b"data").is_err());
+        assert!(!dir.path().join(".frame.vtu.tmp").exists());
+        std::fs::write(dir.path().join(".a_000003.vtu.tmp"), b"partial").unwrap();
+        std::fs::write(dir.path().join("a_000002.vtu"), b"whole").unwrap();
+        remove_partial_writes(dir.path()).unwrap();
+        assert!(!dir.path().join(".a_000003.vtu.tmp").exists());
+        assert!(dir.path().join("a_000002.vtu").exists());
+    }
 }

@@ -29,9 +29,54 @@ impl PvdSeries {
             "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
         );
         for (t, f) in &self.entries {
+            let f = attribute(f);
             s += &format!("    <DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{f}\"/>\n");
         }
         s += "  </Collection>\n</VTKFile>\n";
         s
+    }
+}
+
+/// `text` as an XML attribute value: a scene named `R&D.json` wrote `file="vtu/R&D_000000.vtu"`,
+/// which no XML reader accepts.
+fn attribute(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_names_are_escaped() {
+        let mut pvd = PvdSeries::new(Path::new("unused.pvd"));
+        pvd.entries
+            .push((0.5, "vtu/R&D <\"1\"> it's_000001.vtu".into()));
+        let xml = pvd.encode();
+        assert!(
+            xml.contains(r#"file="vtu/R&amp;D &lt;&quot;1&quot;&gt; it&apos;s_000001.vtu""#),
+            "{xml}"
+        );
+        // Every & left in the text opens an entity.
+        for (i, _) in xml.match_indices('&') {
+            let rest = &xml[i..];
+            assert!(
+                ["&amp;", "&lt;", "&gt;", "&quot;", "&apos;"]
+                    .iter()
+                    .any(|e| rest.starts_with(e)),
+                "{xml}"
+            );
+        }
     }
 }

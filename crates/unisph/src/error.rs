@@ -33,6 +33,17 @@ pub enum SimError {
         min: Real,
         reason: &'static str,
     },
+    /// The fluid is compressed beyond any use: its pressure cannot hold it (a speed of sound of
+    /// 0.01 m/s under WCSPH ran to its end at 118 % mean compression).
+    #[error(
+        "the fluid is compressed beyond use at step {step}, t = {time:.6} s: mean compression {percent:.1} % of ρ₀, above the bound of {bound:.0} % (a speed of sound, stiffness or solver tolerance too weak for the scene)"
+    )]
+    Overcompressed {
+        step: u64,
+        time: f64,
+        percent: Real,
+        bound: Real,
+    },
     /// The world as given cannot be simulated.
     #[error("invalid set-up: {0}")]
     InvalidSetup(String),
