@@ -99,6 +99,17 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
+    // A panic is a bug, not bad input: say so and exit 3 like any failed run, frames written
+    // before it kept (the default hook exits 101 with a backtrace hint).
+    std::panic::set_hook(Box::new(|info| {
+        eprintln!(
+            "error: internal error, a bug in unisph (please report it with the scene): {info}"
+        );
+    }));
+    std::panic::catch_unwind(|| dispatch(cli)).unwrap_or(ExitCode::from(SIM_FAILED))
+}
+
+fn dispatch(cli: Cli) -> ExitCode {
     match cli.command {
         Command::Run {
             scene,

@@ -36,7 +36,7 @@ pub enum SimError {
     /// The fluid is compressed beyond any use: its pressure cannot hold it (a speed of sound of
     /// 0.01 m/s under WCSPH ran to its end at 118 % mean compression).
     #[error(
-        "the fluid is compressed beyond use at step {step}, t = {time:.6} s: mean compression {percent:.1} % of ρ₀, above the bound of {bound:.0} % (a speed of sound, stiffness or solver tolerance too weak for the scene)"
+        "the fluid is compressed beyond use at step {step}, t = {time:.6} s: mean compression {percent:.1} % of ρ₀, above the bound of {bound:.0} % (a speed of sound or stiffness too low for the scene)"
     )]
     Overcompressed {
         step: u64,

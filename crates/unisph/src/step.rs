@@ -24,10 +24,6 @@ use crate::timestep::{tightest, Limit};
 use crate::world::{Pipeline, World};
 use crate::{Real, SimError, Vec3};
 
-/// The mean compression max(ρ/ρ₀ − 1, 0) over the particles at which a run stops: ten times
-/// what WCSPH's usual 1 % allows, a thousand times the implicit solvers' tolerance.
-pub const MAX_MEAN_COMPRESSION: Real = 0.1;
-
 impl World {
     /// Advance by one adaptive step of at most `max_dt` seconds; returns the step taken.
     pub fn step(&mut self, max_dt: Real) -> Result<Real, SimError> {
@@ -110,15 +106,17 @@ impl World {
         stats.compression = (parallel::sum(p.len(), |i| {
             (p.density[i] / p.rest_density[i] - 1.0).max(0.0) as f64
         }) / p.len().max(1) as f64) as Real;
-        if stats.compression > MAX_MEAN_COMPRESSION {
-            let e = SimError::Overcompressed {
-                step: self.steps,
-                time: self.time,
-                percent: 100.0 * stats.compression,
-                bound: 100.0 * MAX_MEAN_COMPRESSION,
-            };
-            self.stats = stats;
-            return Err(e);
+        if let Some(bound) = self.pipeline.pressure.compression_bound() {
+            if stats.compression > bound {
+                let e = SimError::Overcompressed {
+                    step: self.steps,
+                    time: self.time,
+                    percent: 100.0 * stats.compression,
+                    bound: 100.0 * bound,
+                };
+                self.stats = stats;
+                return Err(e);
+            }
         }
         // Before Δt: the pressure solver's factors and divergence solve, the explicit forces.
         {

@@ -49,6 +49,14 @@ pub trait PressureSolver: Stage {
         None
     }
 
+    /// The mean compression max(ρ/ρ₀ − 1, 0) at which a run stops because the solver's pressure
+    /// no longer holds the fluid, if it has one. An explicit state equation can fall that far
+    /// behind; the implicit solves report their own error, and their density field reads above
+    /// ρ₀ between close walls without being compressed (the periodic channels, about 11 %).
+    fn compression_bound(&self) -> Option<Real> {
+        None
+    }
+
     /// A stage reads the pressure as a stress and asks for it to `layers` × ρ₀ |g| d (see
     /// [`crate::stage::PipelineBuilder::require_pressure_accuracy`]). Implicit solvers then
     /// tighten their density tolerance each step ([`accurate_density_tolerance`]); an explicit

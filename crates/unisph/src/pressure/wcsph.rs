@@ -188,6 +188,12 @@ impl PressureSolver for Wcsph {
         PressureKind::Explicit
     }
 
+    /// Ten times the 1 % WCSPH is usually run at: a speed of sound of 0.01 m/s ran to its end
+    /// at 118 % mean compression.
+    fn compression_bound(&self) -> Option<Real> {
+        Some(0.1)
+    }
+
     fn describe(&self) -> String {
         format!(
             "wcsph (speed of sound {:.3} m/s, exponent {})",
