@@ -22,20 +22,26 @@ def scene_schema() -> str:
 class Simulation:
     @staticmethod
     def from_file(
-        path: Union[str, os.PathLike[str]], threads: Optional[int] = None
+        path: Union[str, os.PathLike[str]],
+        threads: Optional[int] = None,
+        max_memory: Optional[int] = None,
     ) -> "Simulation":
         """Load, validate and build a scene file. Raises SceneError. `threads`: step on a pool
         of that many threads of this simulation's own (default: rayon's global pool, all
-        cores); results do not depend on it. ValueError unless positive."""
+        cores); results do not depend on it. ValueError unless positive and at most four per
+        core. `max_memory` (bytes): SceneError, naming the object, for a scene whose objects
+        would need more, counted before anything is sampled (default: the memory available)."""
     @staticmethod
     def from_dict(
         scene: Mapping[str, Any],
         base_dir: Optional[Union[str, os.PathLike[str]]] = None,
         name: str = "scene",
         threads: Optional[int] = None,
+        max_memory: Optional[int] = None,
     ) -> "Simulation":
         """Build a scene given as a dict with a scene file's layout. Raises TypeError if `scene`
-        is not a dict, SceneError if it is refused. Relative paths resolve against `base_dir`."""
+        is not a dict, SceneError if it is refused. Relative paths resolve against `base_dir`.
+        `threads` and `max_memory` as in `from_file`."""
 
     @property
     def threads(self) -> Optional[int]:

@@ -491,7 +491,7 @@ fn malformed_scenes_are_refused_with_their_path() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains("objects[0]: this object alone is 125 particles")
-            && stderr.contains("more than the 64 KiB given by --max-memory"),
+            && stderr.contains("more than the 64 KiB limit given"),
         "{stderr}"
     );
     let out = unisph(&[

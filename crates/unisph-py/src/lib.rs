@@ -51,6 +51,20 @@ struct Simulation {
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |c| c.get())
+}
+
+/// `max_memory=` in bytes: positive, or None for the memory available now.
+fn memory_limit(max_memory: Option<i64>) -> PyResult<Option<u64>> {
+    match max_memory {
+        Some(b) if b <= 0 => Err(PyValueError::new_err(format!(
+            "max_memory: expected a positive number of bytes, found {b}"
+        ))),
+        b => Ok(b.map(|b| b as u64)),
+    }
+}
+
 impl Simulation {
     fn new(built: Built, threads: Option<i64>) -> PyResult<Self> {
         let pool = match threads {
@@ -58,6 +72,14 @@ impl Simulation {
             Some(n) if n <= 0 => {
                 return Err(PyValueError::new_err(format!(
                     "threads: expected a positive number of threads, found {n}"
+                )))
+            }
+            // `threads=100000` would spawn threads until stopped.
+            Some(n) if n as usize > 4 * cores() => {
+                return Err(PyValueError::new_err(format!(
+                    "threads: expected at most {} (four per core of the {} here), found {n}",
+                    4 * cores(),
+                    cores()
                 )))
             }
             Some(n) => Some(Arc::new(
@@ -232,25 +254,29 @@ fn report_dict<'py>(py: Python<'py>, r: &Option<SolveReport>) -> PyResult<Bound<
 impl Simulation {
     /// Load, validate and build a scene file. Raises SceneError naming the file and JSON path.
     /// `threads`: step on a pool of that many threads of this simulation's own (default: all
-    /// cores, shared). Results do not depend on it.
+    /// cores, shared). Results do not depend on it. `max_memory` (bytes): refuse a scene whose
+    /// objects, counted before they are sampled, would need more (default: the memory available).
     #[staticmethod]
-    #[pyo3(signature = (path, threads=None))]
-    fn from_file(path: PathBuf, threads: Option<i64>) -> PyResult<Self> {
-        let built = unisph_scene::load(&path).map_err(scene_error)?;
+    #[pyo3(signature = (path, threads=None, max_memory=None))]
+    fn from_file(path: PathBuf, threads: Option<i64>, max_memory: Option<i64>) -> PyResult<Self> {
+        let built =
+            unisph_scene::load_within(&path, memory_limit(max_memory)?).map_err(scene_error)?;
         Self::new(built, threads)
     }
 
     /// Build a scene given as a dict with the layout of a scene file. Relative paths in it (meshes)
     /// are resolved against `base_dir` (default: the current directory); `name` names exports.
     #[staticmethod]
-    #[pyo3(signature = (scene, base_dir=None, name="scene", threads=None))]
+    #[pyo3(signature = (scene, base_dir=None, name="scene", threads=None, max_memory=None))]
     fn from_dict(
         py: Python<'_>,
         scene: &Bound<'_, PyAny>,
         base_dir: Option<PathBuf>,
         name: &str,
         threads: Option<i64>,
+        max_memory: Option<i64>,
     ) -> PyResult<Self> {
+        let limit = memory_limit(max_memory)?;
         if !scene.is_instance_of::<PyDict>() {
             return Err(PyTypeError::new_err(format!(
                 "scene: expected a dict with the layout of a scene file, found {}",
@@ -264,7 +290,7 @@ impl Simulation {
             .map_err(|e| SceneError::new_err(format!("<dict>: not expressible as JSON: {e}")))?;
         let parsed = schema::parse(&text).map_err(|e| scene_error(e.in_file("<dict>")))?;
         let dir = base_dir.unwrap_or_else(|| PathBuf::from("."));
-        let built = unisph_scene::build(&parsed, &dir, name)
+        let built = unisph_scene::build_within(&parsed, &dir, name, limit)
             .map_err(|e| scene_error(e.in_file("<dict>")))?;
         Self::new(built, threads)
     }

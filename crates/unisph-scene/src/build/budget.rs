@@ -39,7 +39,7 @@ impl Budget {
     /// A budget of `limit` bytes, or of the memory the machine has available now when `None`.
     pub fn new(limit: Option<u64>) -> Self {
         let limit = match limit {
-            Some(b) => Some((b as f64, "given by --max-memory")),
+            Some(b) => Some((b as f64, "limit given")),
             None => available_memory().map(|b| (b as f64, "available on this machine")),
         };
         Self {
@@ -207,8 +207,7 @@ mod tests {
         assert!(e.message.contains("1e7 particles"), "{}", e.message);
         assert!(e.message.contains("about 6.5 GiB"), "{}", e.message);
         assert!(
-            e.message
-                .contains("more than the 1 GiB given by --max-memory"),
+            e.message.contains("more than the 1 GiB limit given"),
             "{}",
             e.message
         );
