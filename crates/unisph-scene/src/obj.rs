@@ -9,6 +9,21 @@ pub struct TriMesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
+impl TriMesh {
+    /// The lowest and highest corner of the vertices' bounding box (∞ and −∞ when empty).
+    pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for v in &self.vertices {
+            for a in 0..3 {
+                lo[a] = lo[a].min(v[a]);
+                hi[a] = hi[a].max(v[a]);
+            }
+        }
+        (lo, hi)
+    }
+}
+
 /// Parse OBJ text. Errors name the 1-based line.
 pub fn parse(text: &str) -> Result<TriMesh, String> {
     let mut mesh = TriMesh::default();

@@ -201,14 +201,7 @@ pub(crate) fn winding_number(mesh: &TriMesh, p: P3) -> f64 {
 /// bounding box), or why the mesh bounds no volume.
 pub fn fill_mesh(mesh: &TriMesh, d: f64) -> Result<Vec<P3>, String> {
     check_closed(mesh)?;
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for v in &mesh.vertices {
-        for a in 0..3 {
-            lo[a] = lo[a].min(v[a]);
-            hi[a] = hi[a].max(v[a]);
-        }
-    }
+    let (lo, hi) = mesh.bounds();
     Ok(fill_box(lo, hi, d)
         .into_iter()
         .filter(|&p| winding_number(mesh, p).abs() > 0.5)

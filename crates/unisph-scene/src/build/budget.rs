@@ -158,14 +158,7 @@ pub(crate) fn mesh_points(mesh: &TriMesh, d: f64) -> f64 {
 
 /// Lattice points of spacing `d` in the bounding box of `mesh` (what `sample::fill_mesh` tests).
 pub(crate) fn mesh_box_points(mesh: &TriMesh, d: f64) -> f64 {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for v in &mesh.vertices {
-        for a in 0..3 {
-            lo[a] = lo[a].min(v[a]);
-            hi[a] = hi[a].max(v[a]);
-        }
-    }
+    let (lo, hi) = mesh.bounds();
     box_points(lo, hi, d)
 }
 
