@@ -53,14 +53,14 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
     }
 }
 
-/// Use `n` worker threads for the whole process; more than four per core is refused
-/// (`--threads 100000` spawned threads until it was stopped).
+/// Use `n` worker threads for the whole process, at most `max_threads`.
 pub fn use_threads(n: usize) -> Result<(), String> {
-    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-    if n == 0 || n > 4 * cores {
+    use unisph::parallel::{cores, max_threads};
+    if n == 0 || n > max_threads() {
         return Err(format!(
-            "--threads: expected 1 to {} (four per core of the {cores} here), found {n}",
-            4 * cores
+            "--threads: expected 1 to {} (four per core of the {} here), found {n}",
+            max_threads(),
+            cores()
         ));
     }
     rayon::ThreadPoolBuilder::new()

@@ -12,6 +12,7 @@ use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use unisph::parallel::{cores, max_threads};
 use unisph::report::SolveReport;
 use unisph::{Real, Vec3, World};
 use unisph_io::Frame;
@@ -51,10 +52,6 @@ struct Simulation {
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
-fn cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |c| c.get())
-}
-
 /// `max_memory=` in bytes: positive, or None for the memory available now.
 fn memory_limit(max_memory: Option<i64>) -> PyResult<Option<u64>> {
     match max_memory {
@@ -74,11 +71,10 @@ impl Simulation {
                     "threads: expected a positive number of threads, found {n}"
                 )))
             }
-            // `threads=100000` would spawn threads until stopped.
-            Some(n) if n as usize > 4 * cores() => {
+            Some(n) if n as usize > max_threads() => {
                 return Err(PyValueError::new_err(format!(
                     "threads: expected at most {} (four per core of the {} here), found {n}",
-                    4 * cores(),
+                    max_threads(),
                     cores()
                 )))
             }

@@ -649,7 +649,10 @@ impl JsonSchema for MaterialSchema {
         let mut properties = serde_json::Map::new();
         properties.insert(
             "density".into(),
-            json!({ "description": "Rest density ρ₀ (kg/m³).", "type": "number" }),
+            json!({
+                "description": "Rest density ρ₀ (kg/m³), in (0, 1e5].",
+                "type": "number", "exclusiveMinimum": 0, "maximum": 1e5
+            }),
         );
         properties.insert(
             "xsph".into(),

@@ -9,6 +9,16 @@ use crate::Real;
 /// the order of floating-point combination) is the same on any number of threads.
 pub const CHUNK: usize = 512;
 
+/// Cores of this machine, and the most worker threads a run may ask for: four per core
+/// (`--threads 100000` spawned threads until it was stopped).
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |c| c.get())
+}
+
+pub fn max_threads() -> usize {
+    4 * cores()
+}
+
 /// Resize `v` to `len`, growing its allocation to `len` plus 1/16 rather than to twice its
 /// capacity (`Vec`'s amortised growth). Per-pair arrays grow by a few per cent from step to step
 /// as a fluid settles or splashes; doubling then held twice the memory they use (the 240 000-
