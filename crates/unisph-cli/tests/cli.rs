@@ -447,6 +447,17 @@ fn malformed_scenes_are_refused_with_their_path() {
             vec!["objects[1]", "inf wall samples"],
         ),
         (
+            "block_far_from_the_origin",
+            variant(
+                r#""min": [0, 0, 0], "max": [0.5, 0.5, 0.5]"#,
+                r#""min": [10000, 0, 0], "max": [10000.5, 0.5, 0.5]"#,
+            ),
+            vec![
+                "objects[0]",
+                "the object reaches 10000.5 m from the origin, beyond ±10000 m",
+            ],
+        ),
+        (
             "a_triangle_of_2e6_m",
             mesh("huge_triangle.obj"),
             vec!["objects[1]", "wall samples"],

@@ -27,17 +27,24 @@ pub(crate) struct Budget {
     samples: f64,
     /// The costliest object so far: bytes and JSON path.
     largest: (f64, String),
+    /// Particle spacing d (m): coordinates must stay within [`MAX_COORDINATE_SPACINGS`] d.
+    spacing: f64,
 }
+
+/// Coordinates (m) are stored as f32: beyond this many particle spacings from the origin a
+/// position's rounding exceeds 1 % of d.
+pub(crate) const MAX_COORDINATE_SPACINGS: f64 = 1e5;
 
 impl Default for Budget {
     fn default() -> Self {
-        Self::new(None)
+        Self::new(None, 1.0)
     }
 }
 
 impl Budget {
-    /// A budget of `limit` bytes, or of the memory the machine has available now when `None`.
-    pub fn new(limit: Option<u64>) -> Self {
+    /// A budget of `limit` bytes, or of the memory the machine has available now when `None`,
+    /// for objects sampled at spacing `spacing`.
+    pub fn new(limit: Option<u64>, spacing: f64) -> Self {
         let limit = match limit {
             Some(b) => Some((b as f64, "limit given")),
             None => available_memory().map(|b| (b as f64, "available on this machine")),
@@ -47,13 +54,21 @@ impl Budget {
             particles: 0.0,
             samples: 0.0,
             largest: (0.0, String::new()),
+            spacing,
         }
     }
 
-    /// Count the object at `path`, which will add `particles` dynamic particles and `samples`
-    /// wall samples, before it is sampled. Counts are f64: an extent of 1e308 m counts as ∞ and
-    /// is refused, where an integer count overflowed.
-    pub fn take(&mut self, path: &str, particles: f64, samples: f64) -> Result<(), SceneError> {
+    /// Count the object at `path`, which spans `bounds` (lowest and highest corner, m) and will
+    /// add `particles` dynamic particles and `samples` wall samples, before it is sampled.
+    /// Counts are f64: an extent of 1e308 m counts as ∞ and is refused, where an integer count
+    /// overflowed.
+    pub fn take(
+        &mut self,
+        path: &str,
+        bounds: ([f64; 3], [f64; 3]),
+        particles: f64,
+        samples: f64,
+    ) -> Result<(), SceneError> {
         let bytes = particles * BYTES_PER_PARTICLE + samples * BYTES_PER_SAMPLE;
         if bytes.is_nan() || bytes > self.largest.0 {
             self.largest = (bytes, path.to_string());
@@ -92,6 +107,23 @@ impl Budget {
                     ),
                 ));
             }
+        }
+        let reach = MAX_COORDINATE_SPACINGS * self.spacing;
+        let far = bounds
+            .0
+            .iter()
+            .chain(&bounds.1)
+            .map(|x| x.abs())
+            .fold(0.0, f64::max);
+        if far > reach {
+            return Err(SceneError::at(
+                path,
+                format!(
+                    "the object reaches {} m from the origin, beyond ±{} m (10⁵ particle spacings, where positions keep 1 % of d in single precision): move the scene nearer the origin",
+                    number(far),
+                    number(reach)
+                ),
+            ));
         }
         Ok(())
     }
@@ -193,9 +225,10 @@ mod tests {
 
     #[test]
     fn a_scene_beyond_the_limit_is_refused_naming_the_object() {
-        let mut b = Budget::new(Some(1 << 30));
-        b.take("objects[0]", 1000.0, 0.0).unwrap();
-        let e = b.take("objects[1]", 1e7, 0.0).unwrap_err();
+        let mut b = Budget::new(Some(1 << 30), 0.01);
+        let unit = ([0.0; 3], [1.0; 3]);
+        b.take("objects[0]", unit, 1000.0, 0.0).unwrap();
+        let e = b.take("objects[1]", unit, 1e7, 0.0).unwrap_err();
         assert_eq!(e.path, "objects[1]");
         assert!(e.message.contains("1e7 particles"), "{}", e.message);
         assert!(e.message.contains("about 6.5 GiB"), "{}", e.message);
@@ -206,7 +239,9 @@ mod tests {
         );
         // Infinite and NaN counts (an extent of 1e308 m) are refused, whatever the limit.
         for n in [f64::INFINITY, f64::NAN] {
-            let e = Budget::new(None).take("objects[2]", 0.0, n).unwrap_err();
+            let e = Budget::new(None, 0.01)
+                .take("objects[2]", unit, 0.0, n)
+                .unwrap_err();
             assert!(
                 e.message.contains("the most unisph indexes"),
                 "{}",

@@ -3,6 +3,7 @@
 
 mod budget;
 pub use budget::available_memory;
+use budget::MAX_COORDINATE_SPACINGS;
 mod checks;
 mod objects;
 mod rigid;
@@ -193,10 +194,6 @@ fn time_step(sim: &Simulation) -> Result<TimeStepSettings, SceneError> {
 
 /// The largest rest density accepted (kg/m³).
 const MAX_DENSITY: f64 = 1e5;
-
-/// Coordinates (m) are read as f32: beyond this many particle spacings from the origin a
-/// position's rounding exceeds 1 % of d.
-const MAX_COORDINATE_SPACINGS: f64 = 1e5;
 
 /// What puts a material's methods in place: (material, rank, install).
 type Installs = Vec<(u16, u32, unisph::stage::Install)>;

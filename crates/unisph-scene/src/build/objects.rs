@@ -68,7 +68,7 @@ pub(crate) fn sample_objects(
         counts: vec![0; how.materials.len()],
         low: f64::INFINITY,
         high: f64::NEG_INFINITY,
-        budget: Budget::new(how.max_memory),
+        budget: Budget::new(how.max_memory, how.spacing),
         ..Sampled::default()
     };
     for (i, value) in objects.iter().enumerate() {
@@ -105,8 +105,12 @@ fn fluid_block(
     finite3(&join(path, "velocity"), b.velocity)?;
     let mat = material_index(how.materials, &b.material, path, false)?;
     let d = how.spacing;
-    out.budget
-        .take(path, budget::box_points(b.min, b.max, d), 0.0)?;
+    out.budget.take(
+        path,
+        (b.min, b.max),
+        budget::box_points(b.min, b.max, d),
+        0.0,
+    )?;
     let pts = sample::fill_box(b.min, b.max, d);
     if pts.is_empty() {
         return Err(SceneError::at(
@@ -148,8 +152,11 @@ fn box_container(
     // measured closer to ρ₀ g (H − y) with them (worst layer 4.4 % against 6.2 % with lattice
     // volumes, tests/wcsph.rs).
     let d = how.spacing;
+    let t = (b.layers as f64 + 1.0) * d;
+    let outer = (b.min.map(|x| x - t), b.max.map(|x| x + t));
     out.budget.take(
         path,
+        outer,
         0.0,
         budget::container_points(b.min, b.max, d, b.layers),
     )?;
@@ -189,8 +196,12 @@ fn wall_block(
     ordered_box(path, w.min, w.max)?;
     let velocity = vec3(finite3(&join(path, "velocity"), w.velocity)?);
     let d = how.spacing;
-    out.budget
-        .take(path, 0.0, budget::box_points(w.min, w.max, d))?;
+    out.budget.take(
+        path,
+        (w.min, w.max),
+        0.0,
+        budget::box_points(w.min, w.max, d),
+    )?;
     let pts = sample::fill_box(w.min, w.max, d);
     if pts.is_empty() {
         return Err(SceneError::at(
@@ -225,8 +236,12 @@ fn mesh_wall(
     out: &mut Sampled,
 ) -> Result<(), SceneError> {
     let mesh = load_mesh(how.dir, &m.path, m.scale, m.translation, path)?;
-    out.budget
-        .take(path, 0.0, budget::mesh_points(&mesh, how.spacing))?;
+    out.budget.take(
+        path,
+        mesh.bounds(),
+        0.0,
+        budget::mesh_points(&mesh, how.spacing),
+    )?;
     let pts = sample::mesh_surface(&mesh, how.spacing);
     // Mesh samples lie on the surface itself.
     push_walls(out, false, &pts, pts.iter().map(|_| WallSurface::default()));
@@ -242,8 +257,12 @@ fn elastic_block(
     ordered_box(path, b.min, b.max)?;
     let mat = material_index(how.materials, &b.material, path, true)?;
     let d = how.spacing;
-    out.budget
-        .take(path, budget::box_points(b.min, b.max, d), 0.0)?;
+    out.budget.take(
+        path,
+        (b.min, b.max),
+        budget::box_points(b.min, b.max, d),
+        0.0,
+    )?;
     let pts = sample::fill_box(b.min, b.max, d);
     if pts.is_empty() {
         return Err(SceneError::at(
@@ -264,7 +283,7 @@ fn elastic_mesh(
     let mesh = load_mesh(how.dir, &m.path, m.scale, m.translation, path)?;
     let d = how.spacing;
     out.budget
-        .take(path, budget::mesh_box_points(&mesh, d), 0.0)?;
+        .take(path, mesh.bounds(), budget::mesh_box_points(&mesh, d), 0.0)?;
     let pts = sample::fill_mesh(&mesh, d)
         .map_err(|e| SceneError::at(join(path, "path"), format!("{}: {e}", m.path)))?;
     if pts.is_empty() {

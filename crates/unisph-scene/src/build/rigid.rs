@@ -215,8 +215,12 @@ pub(crate) fn rigid_box(
     let (lo, hi) = (vec3(b.min), vec3(b.max));
     let half = Vec3::splat(0.5 * d as Real);
     let area = 2.0 * (size[0] * size[1] + size[1] * size[2] + size[2] * size[0]);
-    out.budget
-        .take(path, 0.0, super::budget::surface_points(area, d))?;
+    out.budget.take(
+        path,
+        (b.min, b.max),
+        0.0,
+        super::budget::surface_points(area, d),
+    )?;
     let samples = box_surface(lo + half, hi - half, d);
     let [x, y, z] = size;
     let m12 = mass / 12.0;
@@ -259,8 +263,9 @@ pub(crate) fn rigid_sphere(
     let volume = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
     let mass = mass_of(&b.body, volume, path)?;
     let area = 4.0 * std::f64::consts::PI * r * r;
+    let reach = (b.center.map(|x| x - r), b.center.map(|x| x + r));
     out.budget
-        .take(path, 0.0, super::budget::surface_points(area, d))?;
+        .take(path, reach, 0.0, super::budget::surface_points(area, d))?;
     let samples = sphere_surface(c, r - 0.5 * d, d);
     let inertia = Mat3::from_diagonal(Vec3::splat((0.4 * mass * r * r) as Real));
     let rotation = rotation_of(&b.body, path)?;
@@ -304,8 +309,12 @@ pub(crate) fn rigid_mesh(
     }
     let mass = mass_of(&m.body, volume, path)?;
     let d = how.spacing;
-    out.budget
-        .take(path, 0.0, super::budget::mesh_points(&mesh, d))?;
+    out.budget.take(
+        path,
+        mesh.bounds(),
+        0.0,
+        super::budget::mesh_points(&mesh, d),
+    )?;
     let samples: Vec<(Vec3, Vec3)> = crate::sample::mesh_surface_with_normals(&mesh, d)
         .into_iter()
         .map(|(x, n)| {
