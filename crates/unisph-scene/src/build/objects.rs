@@ -105,19 +105,7 @@ fn fluid_block(
     finite3(&join(path, "velocity"), b.velocity)?;
     let mat = material_index(how.materials, &b.material, path, false)?;
     let d = how.spacing;
-    out.budget.take(
-        path,
-        (b.min, b.max),
-        budget::box_points(b.min, b.max, d),
-        0.0,
-    )?;
-    let pts = sample::fill_box(b.min, b.max, d);
-    if pts.is_empty() {
-        return Err(SceneError::at(
-            path,
-            format!("the fluid block holds no particle: each side must be at least the spacing d = 2r = {d} m"),
-        ));
-    }
+    let pts = fill_block(path, b.min, b.max, "fluid block", true, how, out)?;
     let rho0 = how.materials[mat].density;
     let mass = rho0 * (d * d * d) as Real;
     for p in &pts {
@@ -131,6 +119,32 @@ fn fluid_block(
         .max(b.velocity.iter().map(|x| x * x).sum::<f64>().sqrt());
     out.counts[mat] += pts.len();
     Ok(())
+}
+
+/// The lattice points of the block [min, max] of the object at `path` (a `what`), counted first
+/// as particles (`dynamic`) or wall samples; a block thinner than the spacing is refused.
+fn fill_block(
+    path: &str,
+    min: [f64; 3],
+    max: [f64; 3],
+    what: &str,
+    dynamic: bool,
+    how: &Sampling,
+    out: &mut Sampled,
+) -> Result<Vec<[f64; 3]>, SceneError> {
+    let d = how.spacing;
+    let n = budget::box_points(min, max, d);
+    let (particles, samples) = if dynamic { (n, 0.0) } else { (0.0, n) };
+    out.budget.take(path, (min, max), particles, samples)?;
+    let pts = sample::fill_box(min, max, d);
+    if pts.is_empty() {
+        let holds = if dynamic { "particle" } else { "sample" };
+        return Err(SceneError::at(
+            path,
+            format!("the {what} holds no {holds}: each side must be at least the spacing d = 2r = {d} m"),
+        ));
+    }
+    Ok(pts)
 }
 
 fn box_container(
@@ -195,20 +209,7 @@ fn wall_block(
 ) -> Result<(), SceneError> {
     ordered_box(path, w.min, w.max)?;
     let velocity = vec3(finite3(&join(path, "velocity"), w.velocity)?);
-    let d = how.spacing;
-    out.budget.take(
-        path,
-        (w.min, w.max),
-        0.0,
-        budget::box_points(w.min, w.max, d),
-    )?;
-    let pts = sample::fill_box(w.min, w.max, d);
-    if pts.is_empty() {
-        return Err(SceneError::at(
-            path,
-            format!("the wall block holds no sample: each side must be at least the spacing d = 2r = {d} m"),
-        ));
-    }
+    let pts = fill_block(path, w.min, w.max, "wall block", false, how, out)?;
     // The fluid is outside the block: the nearest face, leaving out the faces of periodic axes
     // (a plate spanning the period has none there).
     let periodic = how.periodic;
@@ -256,20 +257,7 @@ fn elastic_block(
 ) -> Result<(), SceneError> {
     ordered_box(path, b.min, b.max)?;
     let mat = material_index(how.materials, &b.material, path, true)?;
-    let d = how.spacing;
-    out.budget.take(
-        path,
-        (b.min, b.max),
-        budget::box_points(b.min, b.max, d),
-        0.0,
-    )?;
-    let pts = sample::fill_box(b.min, b.max, d);
-    if pts.is_empty() {
-        return Err(SceneError::at(
-            path,
-            format!("the elastic block holds no particle: each side must be at least the spacing d = 2r = {d} m"),
-        ));
-    }
+    let pts = fill_block(path, b.min, b.max, "elastic block", true, how, out)?;
     add_body(&pts, &b.motion, mat, path, how, out)
 }
 
