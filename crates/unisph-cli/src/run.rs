@@ -92,6 +92,17 @@ fn load(scene: &Path, max_memory: Option<u64>) -> Result<Built, ExitCode> {
             ),
         ));
     }
+    // A first step below time_step.min: `check` said "ok" and then failed without a path, and
+    // `run` failed at step 0 with exit 3.
+    if let Err(e) = built.world.initial_time_step() {
+        return Err(fail(
+            BAD_INPUT,
+            format!(
+                "{}: simulation.time_step.min: {e}; a smaller time_step.min, or a gentler value of the parameter behind that limit, lets it run",
+                scene.display()
+            ),
+        ));
+    }
     Ok(built)
 }
 
@@ -148,9 +159,8 @@ pub fn check(scene: &Path, max_memory: Option<u64>) -> ExitCode {
         mem as f64 / 1048576.0,
         mem as f64 / s.fluid_particles as f64
     );
-    match built.world.initial_time_step() {
-        Ok(dt) => println!("  initial time step   {dt:.3e} s"),
-        Err(e) => return fail(BAD_INPUT, format!("{}: {e}", scene.display())),
+    if let Ok(dt) = built.world.initial_time_step() {
+        println!("  initial time step   {dt:.3e} s");
     }
     println!(
         "  end time            {} s, {} frames at {} per second",

@@ -447,6 +447,17 @@ fn malformed_scenes_are_refused_with_their_path() {
             vec!["objects[1]", "inf wall samples"],
         ),
         (
+            "first_step_below_the_minimum",
+            variant(
+                r#""density": 1000 }"#,
+                r#""density": 1000, "viscosity": { "method": "standard", "dynamic_viscosity": 1e9 } }"#,
+            ),
+            vec![
+                "simulation.time_step.min: time step collapsed at step 0",
+                "(explicit viscosity)",
+            ],
+        ),
+        (
             "block_far_from_the_origin",
             variant(
                 r#""min": [0, 0, 0], "max": [0.5, 0.5, 0.5]"#,
