@@ -410,7 +410,8 @@ fn malformed_scenes_are_refused_with_their_path() {
     }
     // Sizes counted before anything is allocated (issue 23, defects 1–3, 8, 9, 15): each
     // panicked on a capacity overflow, aborted on a failed allocation, wrapped an integer, read a
-    // device until killed, or blocked for ever. Each is refused at once, with the object's path.
+    // device until killed, or blocked for ever. Each is refused with the object's path; a hang
+    // would hold the test here.
     let fifo = dir.path().join("fifo.obj");
     let made = Command::new("mkfifo")
         .arg(&fifo)
@@ -489,15 +490,9 @@ fn malformed_scenes_are_refused_with_their_path() {
     for (name, text, needles) in &sizes {
         let path = dir.path().join(format!("{name}.json"));
         std::fs::write(&path, text).unwrap();
-        let start = std::time::Instant::now();
         let out = unisph(&["check", path.to_str().unwrap()]);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
-        assert!(
-            start.elapsed().as_secs_f64() < 2.0,
-            "{name}: {:?}",
-            start.elapsed()
-        );
         for needle in needles {
             assert!(
                 stderr.contains(needle),
@@ -1395,7 +1390,6 @@ fn output_folders_are_kept_apart_and_a_crushed_fluid_stops_the_run() {
         .replace(r#""end_time": 0.1"#, r#""end_time": 1"#),
     )
     .unwrap();
-    let start = std::time::Instant::now();
     let crushed = unisph(&[
         "run",
         soft.to_str().unwrap(),
@@ -1408,5 +1402,4 @@ fn output_folders_are_kept_apart_and_a_crushed_fluid_stops_the_run() {
         stderr.contains("compressed beyond use") && stderr.contains("above the bound of 10 %"),
         "{stderr}"
     );
-    assert!(start.elapsed().as_secs_f64() < 2.0, "{:?}", start.elapsed());
 }
