@@ -88,7 +88,7 @@ fn load(scene: &Path, max_memory: Option<u64>) -> Result<Built, ExitCode> {
                 scene.display(),
                 estimate as f64 / 1048576.0,
                 limit as f64 / 1048576.0,
-                if max_memory.is_some() { "given by --max-memory" } else { "available on this machine" }
+                if max_memory.is_some() { "limit given" } else { "available on this machine" }
             ),
         ));
     }
