@@ -7,6 +7,7 @@
 //! float type.
 
 pub mod boundary;
+pub mod checkpoint;
 pub mod contact;
 pub mod elasticity;
 pub mod error;

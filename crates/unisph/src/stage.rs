@@ -1,8 +1,9 @@
 //! The seams of the time step: one narrow trait per kind of stage, the context every stage reads,
 //! and the pipeline the world runs (`step.rs`).
 //!
-//! A method is one type that implements [`Stage`] (what every stage has: its name, its state and
-//! how that follows the particles, its memory, its fields, its reports, its Δt limit) and the
+//! A method is one type that implements [`Stage`] (what every stage has: its name, its state,
+//! how that follows the particles and what a checkpoint keeps of it, its memory, its fields, its
+//! reports, its Δt limit) and the
 //! trait of the slot it fills:
 //! - [`Force`]: an explicit acceleration added before Δt is chosen (gravity, explicit viscosity,
 //!   surface tension);
@@ -20,6 +21,7 @@
 use std::any::{Any, TypeId};
 
 use crate::boundary::BoundarySet;
+use crate::checkpoint::{CheckpointError, State};
 use crate::elasticity::Solids;
 use crate::field::{FieldSpec, FieldValues};
 use crate::kernel::KernelKind;
@@ -166,6 +168,14 @@ pub trait Stage: Any + Send + Sync {
     /// Its own limit on Δt.
     fn time_step_limit(&self, _ctx: &LimitContext) -> Option<Limit> {
         None
+    }
+
+    /// Save, or load over the stage as built from the same scene, whatever it keeps from one
+    /// step to the next and reads before it recomputes it (warm starts, stresses, bodies): what
+    /// a checkpoint needs so that a resumed run goes on bit for bit (`checkpoint.rs`). Scratch
+    /// kept only for its allocations is left out.
+    fn state(&mut self, _s: &mut State) -> Result<(), CheckpointError> {
+        Ok(())
     }
 }
 

@@ -42,10 +42,7 @@ impl World {
             let perm = self
                 .profile
                 .time("reorder", || z_order(&self.particles.x, h));
-            self.particles.permute(&perm);
-            for s in self.pipeline.stages_mut() {
-                s.permute(&perm, &self.particles);
-            }
+            self.permute(&perm);
         }
         self.solids.locate(&self.particles);
         let mut prof = std::mem::take(&mut self.profile);
@@ -58,6 +55,15 @@ impl World {
         self.check_finite()?;
         self.reshape_solids();
         Ok(dt)
+    }
+
+    /// Reorder the particles by `perm` (`perm[new] = old`, a permutation of 0..n), and every
+    /// stage's state with them.
+    pub fn permute(&mut self, perm: &[u32]) {
+        self.particles.permute(perm);
+        for s in self.pipeline.stages_mut() {
+            s.permute(perm, &self.particles);
+        }
     }
 
     /// Rebuild the rest state of the bodies that stages asked for, and tell every stage.
@@ -149,7 +155,7 @@ impl World {
             }
         };
         self.last_limit = limit.dt;
-        self.last_limit_reason = limit.reason;
+        self.last_limit_reason = limit.reason.into();
         // Over Δt: the velocity solves, the pressure solve, the filters, the positions.
         {
             let (ctx, p, pl) = self.parts(dt);

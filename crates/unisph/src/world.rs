@@ -126,7 +126,7 @@ pub struct World {
     /// The stability limit of the last step (s), before frame alignment.
     pub last_limit: Real,
     /// What set that limit ("advection CFL", "step growth", ...).
-    pub last_limit_reason: &'static str,
+    pub last_limit_reason: std::borrow::Cow<'static, str>,
     /// The fastest dynamic particle's speed when the last step was chosen (m/s).
     pub last_v_max: Real,
     pub profile: Profile,
@@ -188,7 +188,7 @@ impl World {
             steps: 0,
             last_dt: 0.0,
             last_limit: 0.0,
-            last_limit_reason: "",
+            last_limit_reason: "".into(),
             last_v_max: 0.0,
             profile: Profile::default(),
             stats: StepStats::default(),

@@ -59,6 +59,8 @@ pub struct WallSurface {
     pub velocity: Vec3,
 }
 
+crate::record_value!(WallSurface, "wall surface", normal: Vec3, depth: Real, velocity: Vec3);
+
 impl WallSurface {
     /// A sample at `offset` from the nearest point of its wall's surface (the vector from the
     /// sample to that point), the surface moving at `velocity`.
@@ -157,6 +159,24 @@ impl BoundarySet {
         self.moving_velocity
             .resize(self.x.len() - self.moving_start, Vec3::ZERO);
         first
+    }
+
+    /// The samples' positions and the moving ones' velocities, and the wall surfaces (which
+    /// Python may set), for checkpoints; volumes and grids follow from the scene.
+    pub fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        let n = self.x.len();
+        s.sized("boundary/x", &mut self.x, n)?;
+        let moving = self.moving_velocity.len();
+        s.sized(
+            "boundary/moving_velocity",
+            &mut self.moving_velocity,
+            moving,
+        )?;
+        let surfaces = self.surfaces.len();
+        s.sized("boundary/surfaces", &mut self.surfaces, surfaces)
     }
 
     /// Index of the first moving sample (`len()` when nothing moves).

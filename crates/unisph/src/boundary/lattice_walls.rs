@@ -148,6 +148,13 @@ impl Stage for LatticeWalls {
         "lattice walls"
     }
 
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("pressure", &mut self.pressure)
+    }
+
     fn estimated_bytes(
         &self,
         _: &crate::particles::Particles,

@@ -193,6 +193,14 @@ pub trait ElasticModel: Any + Send + Sync {
     /// The rest state of the solids of `bodies` was rebuilt from their positions at the start
     /// of the last step.
     fn reshaped(&mut self, _solids: &Solids, _bodies: &[u32]) {}
+
+    /// What it keeps from one step to the next, for checkpoints (see `Stage::state`).
+    fn state(
+        &mut self,
+        _s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        Ok(())
+    }
 }
 
 /// A group's plasticity for its model's step: the flow rule and the plastic state of every
@@ -295,6 +303,18 @@ impl ElasticSolids {
 impl Stage for ElasticSolids {
     fn name(&self) -> &'static str {
         "elasticity"
+    }
+
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("plastic", &mut self.plastic)?;
+        s.value("since_reshape", &mut self.since_reshape)?;
+        for m in &mut self.models {
+            m.state(s)?;
+        }
+        Ok(())
     }
 
     fn solids_ready(&mut self, solids: &Solids) {

@@ -158,6 +158,23 @@ impl Implicit {
 }
 
 impl ElasticModel for Implicit {
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        let n = self.rotation.len();
+        s.sized("peer2018/rotation", &mut self.rotation, n)?;
+        s.sized("peer2018/last_acceleration", &mut self.last_acceleration, n)?;
+        s.sized(
+            "peer2018/previous_acceleration",
+            &mut self.previous_acceleration,
+            n,
+        )?;
+        s.value("peer2018/last_dt", &mut self.last_dt)?;
+        let blocks = self.rest_blocks.len();
+        s.sized("peer2018/rest_blocks", &mut self.rest_blocks, blocks)
+    }
+
     fn setup(&mut self, solids: &Solids) {
         let n = solids.len();
         self.rotation = vec![Quat::IDENTITY; n];

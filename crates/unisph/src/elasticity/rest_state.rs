@@ -79,6 +79,30 @@ pub struct Solids {
 }
 
 impl Solids {
+    /// The rest state as the last rebuild (`reshape`) left it, for checkpoints; which particle
+    /// is which solid, and their groups, follow from the scene.
+    pub fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        let n = self.len();
+        s.sized("solids/rest_x", &mut self.rest_x, n)?;
+        s.sized("solids/rest_volume", &mut self.rest_volume, n)?;
+        s.sized("solids/correction", &mut self.correction, n)?;
+        s.sized("solids/rest_gradient", &mut self.rest_gradient, n)?;
+        s.sized("solids/gradient_sum", &mut self.gradient_sum, n)?;
+        s.value("solids/neighbors", &mut self.neighbors)?;
+        let pairs = self.neighbors.indices.len();
+        if self.neighbors.len() != n || self.neighbors.indices.iter().any(|&j| j as usize >= n) {
+            return Err(crate::checkpoint::CheckpointError::Mismatch(
+                "the solids' rest neighbours do not fit this world's solids".into(),
+            ));
+        }
+        s.sized("solids/pair_gradient", &mut self.pair_gradient, pairs)?;
+        s.sized("solids/pair_weight", &mut self.pair_weight, pairs)?;
+        s.value("solids/regularised", &mut self.regularised)
+    }
+
     pub fn len(&self) -> usize {
         self.id.len()
     }

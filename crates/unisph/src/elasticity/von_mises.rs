@@ -188,6 +188,19 @@ pub struct Point {
     pub excess: Real,
 }
 
+crate::record_value!(
+    Point,
+    "von Mises point",
+    strain: Mat3,
+    elastic: Mat3,
+    equivalent: Real,
+    stress: Real,
+    yielding: bool,
+    carried: Mat3,
+    sampled: Mat3,
+    excess: Real,
+);
+
 impl Default for Point {
     fn default() -> Self {
         Self {

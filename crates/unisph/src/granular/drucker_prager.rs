@@ -336,6 +336,19 @@ pub struct Point {
     pub gradient: Mat3,
 }
 
+crate::record_value!(
+    Point,
+    "Drucker-Prager point",
+    stress: Mat3,
+    strain: Real,
+    wall_gradient: Vec3,
+    wall_velocity: Vec3,
+    wall_normal_stress: Real,
+    cone_pressure: Real,
+    corrected_stress: Mat3,
+    gradient: Mat3,
+);
+
 impl Default for Point {
     fn default() -> Self {
         Self {
@@ -638,6 +651,14 @@ impl GranularStress {
 impl Stage for GranularStress {
     fn name(&self) -> &'static str {
         "granular stress"
+    }
+
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        self.members.state(s)?;
+        self.state.state(s)
     }
 
     fn permute(&mut self, perm: &[u32], p: &Particles) {

@@ -169,6 +169,14 @@ impl Stage for Dfsph {
         "dfsph"
     }
 
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("density_warm_start", &mut self.density_warm_start)?;
+        s.value("divergence_warm_start", &mut self.divergence_warm_start)
+    }
+
     fn permute(&mut self, perm: &[u32], _: &Particles) {
         permute_state(&mut self.density_warm_start, perm);
         permute_state(&mut self.divergence_warm_start, perm);

@@ -116,6 +116,13 @@ impl Stage for Iisph {
         "iisph"
     }
 
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("warm_pressure", &mut self.warm_pressure)
+    }
+
     fn permute(&mut self, perm: &[u32], _: &Particles) {
         permute_state(&mut self.warm_pressure, perm);
     }

@@ -81,6 +81,15 @@ pub(crate) fn mobility(m: &Motion, lever: Vec3, u: Vec3) -> Real {
 }
 
 impl Contacts {
+    /// The last solution per sample, the next solve's warm start, for checkpoints.
+    pub fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("contacts/last_pressure", &mut self.last_pressure)?;
+        s.value("contacts/last_divergence", &mut self.last_divergence)
+    }
+
     pub fn rows(&self) -> usize {
         self.sample.len()
     }

@@ -583,6 +583,22 @@ impl Stage for RigidBodies {
         "rigid bodies"
     }
 
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.each("position", &mut self.bodies, |b| &mut b.position)?;
+        s.each("orientation", &mut self.bodies, |b| &mut b.orientation)?;
+        s.each("velocity", &mut self.bodies, |b| &mut b.velocity)?;
+        s.each("angular_velocity", &mut self.bodies, |b| {
+            &mut b.angular_velocity
+        })?;
+        s.value("lever", &mut self.lever)?;
+        s.value("x", &mut self.x)?;
+        s.value("last_dt", &mut self.last_dt)?;
+        self.contacts.state(s)
+    }
+
     fn estimated_bytes(
         &self,
         _: &crate::particles::Particles,

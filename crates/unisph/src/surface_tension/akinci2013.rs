@@ -124,6 +124,13 @@ impl Stage for SurfaceTension {
         "surface tension"
     }
 
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("normals", &mut self.normals)
+    }
+
     fn permute(&mut self, perm: &[u32], _: &Particles) {
         if self.normals.len() == perm.len() {
             crate::neighbors::permute(&mut self.normals, perm);

@@ -74,6 +74,32 @@ impl Members {
     pub fn len(&self) -> usize {
         self.members.len()
     }
+
+    /// The members as the last step collected them (a reorder maps the state kept per member
+    /// through them), for checkpoints.
+    pub fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("members", &mut self.members)?;
+        s.value("local", &mut self.local)?;
+        let n = self.members.len();
+        let fits = self
+            .members
+            .iter()
+            .all(|&i| self.local.get(i as usize).is_some())
+            && self
+                .local
+                .iter()
+                .all(|&l| l == u32::MAX || (l as usize) < n);
+        if fits {
+            Ok(())
+        } else {
+            Err(crate::checkpoint::CheckpointError::Mismatch(
+                "a method's member list does not fit its particles".into(),
+            ))
+        }
+    }
 }
 
 /// A value kept per member (a warm start, a stress: particles of other materials pay nothing for
@@ -86,6 +112,16 @@ pub(crate) struct MemberState<V = Vec3> {
 impl<V> Default for MemberState<V> {
     fn default() -> Self {
         Self { values: Vec::new() }
+    }
+}
+
+impl<V: crate::checkpoint::Value> MemberState<V> {
+    /// The values, for checkpoints.
+    pub fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        s.value("values", &mut self.values)
     }
 }
 

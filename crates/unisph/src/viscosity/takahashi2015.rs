@@ -124,6 +124,14 @@ impl Stage for Takahashi2015Viscosity {
         "takahashi2015"
     }
 
+    fn state(
+        &mut self,
+        s: &mut crate::checkpoint::State,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        self.members.state(s)?;
+        self.warm_start.state(s)
+    }
+
     fn permute(&mut self, perm: &[u32], p: &Particles) {
         self.warm_start
             .permute(&mut self.members, perm, p, &self.by_material);
