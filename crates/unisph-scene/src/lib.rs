@@ -8,6 +8,7 @@ mod blocks;
 mod build;
 mod error;
 pub mod obj;
+pub mod resume;
 pub mod sample;
 pub mod schema;
 mod strict;
@@ -27,15 +28,9 @@ pub fn load(path: &Path) -> Result<Built, SceneError> {
 /// available now).
 pub fn load_within(path: &Path, max_memory: Option<u64>) -> Result<Built, SceneError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| SceneError::new(&file, "", format!("cannot read the scene file: {e}")))?;
-    let scene = schema::parse(&text).map_err(|e| e.in_file(&file))?;
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "scene".into());
-    build_within(&scene, dir, &name, max_memory).map_err(|e| e.in_file(&file))
+    resume::Origin::of_file(path)?
+        .build(max_memory)
+        .map_err(|e| e.in_file(&file))
 }
 
 /// The JSON Schema of scene files, pretty-printed.
