@@ -1,8 +1,10 @@
 //! `unisph`: run, check and describe scenes.
 //!
-//! Exit codes: 0 done, 2 bad input (scene, arguments), 3 the simulation failed.
+//! Exit codes: 0 done, 2 bad input (scene, arguments), 3 the simulation failed; 130 and 143
+//! stopped by Ctrl-C or SIGTERM, with a checkpoint.
 
 mod run;
+mod signals;
 mod validate;
 
 use std::path::PathBuf;
@@ -50,6 +52,35 @@ enum Command {
         /// folder is refused).
         #[arg(long)]
         overwrite: bool,
+        /// Write a checkpoint every T simulated seconds and at the end, to
+        /// OUT/checkpoint.bin (Ctrl-C and SIGTERM write one whatever this says).
+        #[arg(long, value_name = "T")]
+        checkpoint_every: Option<f64>,
+    },
+    /// Go on with a run from the checkpoint in its output folder: the frames are the ones the
+    /// run would have written, bit for bit.
+    Resume {
+        /// The run's output folder (holding checkpoint.bin).
+        output: PathBuf,
+        /// End time in seconds [default: the run's].
+        #[arg(long)]
+        end_time: Option<f64>,
+        /// Worker threads [default: all cores]. Results do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print the time spent in each stage of the step at the end.
+        #[arg(long)]
+        profile: bool,
+        /// Write one CSV line per step of the resumed part to this file.
+        #[arg(long, value_name = "FILE")]
+        log_steps: Option<PathBuf>,
+        /// Refuse to go on if the run would need more memory than this (bytes, or with K, M,
+        /// G, T) [default: the memory available when it starts].
+        #[arg(long, value_name = "SIZE", value_parser = run::parse_size)]
+        max_memory: Option<u64>,
+        /// Simulated seconds between checkpoints [default: the run's].
+        #[arg(long, value_name = "T")]
+        checkpoint_every: Option<f64>,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
@@ -120,6 +151,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             log_steps,
             max_memory,
             overwrite,
+            checkpoint_every,
         } => run::run(&run::Options {
             scene,
             output,
@@ -129,6 +161,24 @@ fn dispatch(cli: Cli) -> ExitCode {
             log_steps,
             max_memory,
             overwrite,
+            checkpoint_every,
+        }),
+        Command::Resume {
+            output,
+            end_time,
+            threads,
+            profile,
+            log_steps,
+            max_memory,
+            checkpoint_every,
+        } => run::resume(&run::ResumeOptions {
+            output,
+            end_time,
+            threads,
+            profile,
+            log_steps,
+            max_memory,
+            checkpoint_every,
         }),
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {

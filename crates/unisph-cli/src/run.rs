@@ -3,7 +3,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
 use unisph_io::{Frame, PvdSeries};
+use unisph_scene::resume::Origin;
 use unisph_scene::schema::Format;
 use unisph_scene::Built;
 
@@ -18,7 +20,23 @@ pub struct Options {
     pub log_steps: Option<PathBuf>,
     pub max_memory: Option<u64>,
     pub overwrite: bool,
+    /// Simulated seconds between checkpoints.
+    pub checkpoint_every: Option<f64>,
 }
+
+/// `unisph resume`: what may change from the run it goes on from.
+pub struct ResumeOptions {
+    pub output: PathBuf,
+    pub end_time: Option<f64>,
+    pub threads: Option<usize>,
+    pub profile: bool,
+    pub log_steps: Option<PathBuf>,
+    pub max_memory: Option<u64>,
+    pub checkpoint_every: Option<f64>,
+}
+
+/// The checkpoint file of an output folder.
+pub const CHECKPOINT: &str = "checkpoint.bin";
 
 /// A size in bytes: a number, optionally followed by K, M, G or T (powers of 1024; `KiB`, `GB`
 /// and the like read the same).
@@ -76,22 +94,13 @@ fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
 
 /// Load the scene, refusing it when its objects (counted before they are sampled) or, once
 /// built, the run's estimate would need more than `max_memory` (default: what is available now).
-fn load(scene: &Path, max_memory: Option<u64>) -> Result<Built, ExitCode> {
-    let built = unisph_scene::load_within(scene, max_memory).map_err(|e| fail(BAD_INPUT, e))?;
-    let limit = max_memory.or_else(unisph_scene::available_memory);
-    let estimate = built.world.estimated_memory() as u64;
-    if let Some(limit) = limit.filter(|&l| estimate > l) {
-        return Err(fail(
-            BAD_INPUT,
-            format!(
-                "{}: the run would need about {:.1} MiB, more than the {:.1} MiB {} (make the scene smaller or the particle_radius larger)",
-                scene.display(),
-                estimate as f64 / 1048576.0,
-                limit as f64 / 1048576.0,
-                if max_memory.is_some() { "limit given" } else { "available on this machine" }
-            ),
-        ));
-    }
+fn load(scene: &Path, max_memory: Option<u64>) -> Result<(Built, Origin), ExitCode> {
+    let file = scene.display().to_string();
+    let origin = Origin::of_file(scene).map_err(|e| fail(BAD_INPUT, e))?;
+    let built = origin
+        .build(max_memory)
+        .map_err(|e| fail(BAD_INPUT, e.in_file(&file)))?;
+    within_memory(&built, &file, max_memory)?;
     // A first step below time_step.min: `check` said "ok" and then failed without a path, and
     // `run` failed at step 0 with exit 3.
     if let Err(e) = built.world.initial_time_step() {
@@ -103,12 +112,30 @@ fn load(scene: &Path, max_memory: Option<u64>) -> Result<Built, ExitCode> {
             ),
         ));
     }
-    Ok(built)
+    Ok((built, origin))
+}
+
+/// Refuse a world whose estimate exceeds `max_memory` (default: what is available now).
+fn within_memory(built: &Built, file: &str, max_memory: Option<u64>) -> Result<(), ExitCode> {
+    let limit = max_memory.or_else(unisph_scene::available_memory);
+    let estimate = built.world.estimated_memory() as u64;
+    if let Some(limit) = limit.filter(|&l| estimate > l) {
+        return Err(fail(
+            BAD_INPUT,
+            format!(
+                "{file}: the run would need about {:.1} MiB, more than the {:.1} MiB {} (make the scene smaller or the particle_radius larger)",
+                estimate as f64 / 1048576.0,
+                limit as f64 / 1048576.0,
+                if max_memory.is_some() { "limit given" } else { "available on this machine" }
+            ),
+        ));
+    }
+    Ok(())
 }
 
 pub fn check(scene: &Path, max_memory: Option<u64>) -> ExitCode {
     let built = match load(scene, max_memory) {
-        Ok(b) => b,
+        Ok((b, _)) => b,
         Err(code) => return code,
     };
     let s = &built.summary;
@@ -183,30 +210,82 @@ struct Writer {
     attributes: Vec<String>,
     pvd: Option<PvdSeries>,
     /// With rigid bodies: their samples' VTU series, and `bodies.csv` (one row per body and
-    /// frame), appended and flushed at every frame.
+    /// frame, with the bytes written so far), appended and flushed at every frame.
     bodies_pvd: Option<PvdSeries>,
-    bodies_csv: Option<std::io::BufWriter<std::fs::File>>,
+    bodies_csv: Option<(std::io::BufWriter<std::fs::File>, u64)>,
+}
+
+/// What a checkpoint keeps of a run beside its world: enough to go on writing the same files.
+/// Times are kept as the bits of their f64 (serde_json reads some decimals one ulp off, and a
+/// frame time one ulp off is another `.pvd`).
+#[derive(Serialize, Deserialize)]
+struct RunState {
+    end_time: u64,
+    /// The last frame written.
+    frame: u64,
+    checkpoint_every: Option<u64>,
+    pvd: Vec<(u64, String)>,
+    bodies_pvd: Vec<(u64, String)>,
+    bodies_csv_bytes: u64,
+}
+
+fn bits(entries: &[(f64, String)]) -> Vec<(u64, String)> {
+    entries
+        .iter()
+        .map(|(t, f)| (t.to_bits(), f.clone()))
+        .collect()
+}
+
+fn unbits(entries: &[(u64, String)]) -> Vec<(f64, String)> {
+    entries
+        .iter()
+        .map(|(t, f)| (f64::from_bits(*t), f.clone()))
+        .collect()
 }
 
 impl Writer {
-    fn new(dir: &Path, built: &Built) -> std::io::Result<Self> {
+    /// A writer that goes on from `state` (a resumed run) or starts new series.
+    fn new(dir: &Path, built: &Built, state: Option<&RunState>) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
         let formats = built.config.formats.clone();
         for f in &formats {
             std::fs::create_dir_all(dir.join(Self::sub(*f)))?;
         }
         let name = built.config.name.clone();
-        let pvd = formats
-            .contains(&Format::Vtu)
-            .then(|| PvdSeries::new(&dir.join(format!("{name}.pvd"))));
+        let series = |stem: String, entries: Option<&Vec<(u64, String)>>| {
+            let path = dir.join(format!("{stem}.pvd"));
+            match entries {
+                Some(e) => PvdSeries::resumed(&path, unbits(e)),
+                None => Ok(PvdSeries::new(&path)),
+            }
+        };
+        let vtu = formats.contains(&Format::Vtu);
+        let pvd = vtu
+            .then(|| series(name.clone(), state.map(|s| &s.pvd)))
+            .transpose()?;
         let has_bodies = built.summary.rigid_bodies > 0;
-        let bodies_pvd = (has_bodies && formats.contains(&Format::Vtu))
-            .then(|| PvdSeries::new(&dir.join(format!("{name}_bodies.pvd"))));
+        let bodies_pvd = (has_bodies && vtu)
+            .then(|| series(format!("{name}_bodies"), state.map(|s| &s.bodies_pvd)))
+            .transpose()?;
         let bodies_csv = if has_bodies {
-            use std::io::Write;
-            let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("bodies.csv"))?);
-            f.write_all(unisph_io::BODY_CSV_HEADER.as_bytes())?;
-            Some(f)
+            use std::io::{Seek, Write};
+            let path = dir.join("bodies.csv");
+            Some(match state {
+                // The rows of the frames after the checkpoint go; the resumed run writes them
+                // again.
+                Some(s) => {
+                    let mut f = std::fs::OpenOptions::new().write(true).open(&path)?;
+                    f.set_len(s.bodies_csv_bytes)?;
+                    f.seek(std::io::SeekFrom::End(0))?;
+                    (std::io::BufWriter::new(f), s.bodies_csv_bytes)
+                }
+                None => {
+                    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+                    f.write_all(unisph_io::BODY_CSV_HEADER.as_bytes())?;
+                    f.flush()?;
+                    (f, unisph_io::BODY_CSV_HEADER.len() as u64)
+                }
+            })
         } else {
             None
         };
@@ -244,12 +323,27 @@ impl Writer {
                 self.bodies_pvd.as_mut(),
             )?;
         }
-        if let Some(csv) = &mut self.bodies_csv {
+        if let Some((csv, bytes)) = &mut self.bodies_csv {
             use std::io::Write;
-            csv.write_all(unisph_io::body_csv_rows(world, index).as_bytes())?;
+            let rows = unisph_io::body_csv_rows(world, index);
+            csv.write_all(rows.as_bytes())?;
             csv.flush()?;
+            *bytes += rows.len() as u64;
         }
         Ok(())
+    }
+
+    /// The run's state after frame `frame`.
+    fn state(&self, frame: u64, end_time: f64, checkpoint_every: Option<f64>) -> RunState {
+        let entries = |p: &Option<PvdSeries>| p.as_ref().map_or(Vec::new(), |p| bits(p.entries()));
+        RunState {
+            end_time: end_time.to_bits(),
+            frame,
+            checkpoint_every: checkpoint_every.map(f64::to_bits),
+            pvd: entries(&self.pvd),
+            bodies_pvd: entries(&self.bodies_pvd),
+            bodies_csv_bytes: self.bodies_csv.as_ref().map_or(0, |c| c.1),
+        }
     }
 }
 
@@ -282,7 +376,10 @@ fn write_series(
 
 /// What a run writes into its output folder, besides partial writes.
 fn is_output(name: &str) -> bool {
-    matches!(name, "scene.json" | "bodies.csv" | "vtu" | "ply") || name.ends_with(".pvd")
+    matches!(
+        name,
+        "scene.json" | "bodies.csv" | "vtu" | "ply" | CHECKPOINT
+    ) || name.ends_with(".pvd")
 }
 
 /// Make `dir` ready for a run: the hidden partial files of a killed or failed write go, and the
@@ -349,8 +446,36 @@ pub fn run(opts: &Options) -> ExitCode {
     rayon::scope(|_| run_on_pool(opts))
 }
 
+/// `--end-time`, checked against the smallest step: a run that cannot advance never ends.
+fn end_time(t: f64, built: &Built) -> Result<f64, ExitCode> {
+    let dt_min = built.world.settings.time_step.min;
+    if t.is_finite() && t >= dt_min as f64 {
+        Ok(t)
+    } else {
+        Err(fail(
+            BAD_INPUT,
+            format!("--end-time: expected at least one step of time_step.min = {dt_min:e} s, found {t:e} s"),
+        ))
+    }
+}
+
+/// `--checkpoint-every`, a positive number of simulated seconds.
+fn checkpoint_every(t: Option<f64>) -> Result<Option<f64>, ExitCode> {
+    match t {
+        Some(t) if !(t.is_finite() && t > 0.0) => Err(fail(
+            BAD_INPUT,
+            format!("--checkpoint-every: expected a positive time in simulated seconds, found {t}"),
+        )),
+        t => Ok(t),
+    }
+}
+
 fn run_on_pool(opts: &Options) -> ExitCode {
-    let mut built = match load(&opts.scene, opts.max_memory) {
+    let every = match checkpoint_every(opts.checkpoint_every) {
+        Ok(t) => t,
+        Err(code) => return code,
+    };
+    let (mut built, origin) = match load(&opts.scene, opts.max_memory) {
         Ok(b) => b,
         Err(code) => return code,
     };
@@ -362,14 +487,10 @@ fn run_on_pool(opts: &Options) -> ExitCode {
         );
     }
     if let Some(t) = opts.end_time {
-        let dt_min = built.world.settings.time_step.min;
-        if !(t.is_finite() && t >= dt_min as f64) {
-            return fail(
-                BAD_INPUT,
-                format!("--end-time: expected at least one step of time_step.min = {dt_min:e} s, found {t:e} s"),
-            );
+        match end_time(t, &built) {
+            Ok(t) => built.config.end_time = t,
+            Err(code) => return code,
         }
-        built.config.end_time = t;
     }
     let dir = opts
         .output
@@ -378,7 +499,7 @@ fn run_on_pool(opts: &Options) -> ExitCode {
     if let Err(e) = prepare_output(&dir, opts.overwrite) {
         return fail(BAD_INPUT, e);
     }
-    let mut writer = match Writer::new(&dir, &built) {
+    let mut writer = match Writer::new(&dir, &built, None) {
         Ok(w) => w,
         Err(e) => {
             return fail(
@@ -393,17 +514,187 @@ fn run_on_pool(opts: &Options) -> ExitCode {
             format!("{}: cannot copy the scene: {e}", dir.display()),
         );
     }
-    let frames = frame_count(&built);
-    let end = built.config.end_time;
-    let interval = 1.0 / built.config.frame_rate;
-    let world = &mut built.world;
-    let n = world.particles.len();
-    if let Err(e) = writer.write(0, world) {
+    if let Err(e) = writer.write(0, &built.world) {
         return fail(
             SIM_FAILED,
             format!("writing frame 0 to {}: {e}", dir.display()),
         );
     }
+    let log = match step_log(opts.log_steps.as_deref(), &built.world) {
+        Ok(l) => l,
+        Err(code) => return code,
+    };
+    drive(
+        &mut built,
+        Session {
+            dir,
+            origin,
+            writer,
+            frame: 0,
+            checkpoint_every: every,
+            final_checkpoint: every.is_some(),
+            profile: opts.profile,
+            log,
+        },
+    )
+}
+
+pub fn resume(opts: &ResumeOptions) -> ExitCode {
+    if let Some(n) = opts.threads {
+        if let Err(e) = use_threads(n) {
+            return fail(BAD_INPUT, e);
+        }
+    }
+    rayon::scope(|_| resume_on_pool(opts))
+}
+
+fn resume_on_pool(opts: &ResumeOptions) -> ExitCode {
+    let dir = &opts.output;
+    let path = dir.join(CHECKPOINT);
+    let file = path.display().to_string();
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return fail(
+                BAD_INPUT,
+                format!(
+                    "{}: no {CHECKPOINT} to resume from (a run writes one with --checkpoint-every T, at its end then, and when Ctrl-C or SIGTERM stops it)",
+                    dir.display()
+                ),
+            )
+        }
+        Err(e) => return fail(BAD_INPUT, format!("{file}: {e}")),
+    };
+    let (mut built, origin, extra) =
+        match unisph_scene::resume::load(&bytes, &file, opts.max_memory) {
+            Ok(x) => x,
+            Err(e) => return fail(BAD_INPUT, e),
+        };
+    if let Err(code) = within_memory(&built, &file, opts.max_memory) {
+        return code;
+    }
+    let state: RunState = match serde_json::from_value(extra) {
+        Ok(s) => s,
+        Err(e) => {
+            return fail(
+                BAD_INPUT,
+                format!("{file}: damaged checkpoint: its run state does not read: {e}"),
+            )
+        }
+    };
+    built.config.end_time = match opts.end_time.map(|t| end_time(t, &built)) {
+        Some(Ok(t)) => t,
+        Some(Err(code)) => return code,
+        None => f64::from_bits(state.end_time),
+    };
+    let every = opts
+        .checkpoint_every
+        .or(state.checkpoint_every.map(f64::from_bits));
+    let every = match checkpoint_every(every) {
+        Ok(t) => t,
+        Err(code) => return code,
+    };
+    // What the stopped run was writing when it stopped.
+    for sub in [dir.to_path_buf(), dir.join("vtu"), dir.join("ply")] {
+        if sub.is_dir() {
+            if let Err(e) = unisph_io::remove_partial_writes(&sub) {
+                return fail(BAD_INPUT, format!("{}: {e}", sub.display()));
+            }
+        }
+    }
+    let writer = match Writer::new(dir, &built, Some(&state)) {
+        Ok(w) => w,
+        Err(e) => {
+            return fail(
+                BAD_INPUT,
+                format!("{}: cannot go on writing its frames: {e}", dir.display()),
+            )
+        }
+    };
+    let log = match step_log(opts.log_steps.as_deref(), &built.world) {
+        Ok(l) => l,
+        Err(code) => return code,
+    };
+    let end = built.config.end_time;
+    if built.world.time >= end - 1e-6 * end.max(1e-3) {
+        println!(
+            "{}: the run is at its end time already (t = {:.4} s); --end-time T goes further",
+            dir.display(),
+            built.world.time
+        );
+        return ExitCode::SUCCESS;
+    }
+    println!(
+        "resuming {} at t = {:.4} s (step {}, frame {})",
+        dir.display(),
+        built.world.time,
+        built.world.steps,
+        state.frame
+    );
+    drive(
+        &mut built,
+        Session {
+            dir: dir.clone(),
+            origin,
+            writer,
+            frame: state.frame,
+            checkpoint_every: every,
+            // The folder's checkpoint stays that of its last state, not of a state the
+            // frames are past.
+            final_checkpoint: true,
+            profile: opts.profile,
+            log,
+        },
+    )
+}
+
+/// A run under way, started or resumed.
+struct Session {
+    dir: PathBuf,
+    origin: Origin,
+    writer: Writer,
+    /// The last frame written.
+    frame: u64,
+    checkpoint_every: Option<f64>,
+    /// Whether the end writes a checkpoint too.
+    final_checkpoint: bool,
+    profile: bool,
+    log: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl Session {
+    /// Write the checkpoint of the run as it stands (atomically: the last one stays whole until
+    /// the new one is).
+    fn checkpoint(&self, built: &mut Built) -> Result<(), ExitCode> {
+        let state = self
+            .writer
+            .state(self.frame, built.config.end_time, self.checkpoint_every);
+        let extra = serde_json::to_value(state).unwrap_or_default();
+        let bytes = unisph_scene::resume::save(&mut built.world, &self.origin, extra);
+        let path = self.dir.join(CHECKPOINT);
+        unisph_io::write_atomic(&path, &bytes).map_err(|e| {
+            fail(
+                SIM_FAILED,
+                format!("writing the checkpoint {}: {e}", path.display()),
+            )
+        })
+    }
+}
+
+/// Step to the end time, writing each frame as it is reached and the checkpoints; stop with a
+/// checkpoint on Ctrl-C or SIGTERM.
+fn drive(built: &mut Built, mut run: Session) -> ExitCode {
+    crate::signals::install();
+    let frames = frame_count(built);
+    let end = built.config.end_time;
+    let interval = 1.0 / built.config.frame_rate;
+    let dir = run.dir.clone();
+    let n = built.world.particles.len();
+    // The next checkpoint time: the first multiple of the interval after now.
+    let next_checkpoint = |t: f64, every: f64| ((t / every + 1e-9).floor() + 1.0) * every;
+    let mut checkpoint_at = run
+        .checkpoint_every
+        .map(|e| next_checkpoint(built.world.time, e));
     let bar = ProgressBar::new(frames);
     bar.set_style(
         ProgressStyle::with_template(
@@ -411,50 +702,52 @@ fn run_on_pool(opts: &Options) -> ExitCode {
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    bar.set_position(run.frame);
     let start = Instant::now();
-    let mut frame = 0u64;
-    let mut last_report = (Instant::now(), 0u64);
+    let first_step = built.world.steps;
+    let mut last_report = (Instant::now(), first_step);
     let mut rate = 0.0;
-    let mut stats = world.run_stats();
-    let mut log = match step_log(opts, world) {
-        Ok(l) => l,
-        Err(code) => return code,
-    };
+    let mut stats = built.world.run_stats();
     // The run ends within a millionth of the end time (as the Python module lands on a time):
     // steps are f32, so the sum of the last ones can fall a rounding short of it, and a step of
     // that remainder (1e-12 s) made the density solve remove the fluid's compression in it:
     // 10⁵ m/s at `--end-time 0.0002`.
     let slack = 1e-6 * end.max(1e-3);
-    while world.time < end - slack {
-        let next = (((frame + 1) as f64) * interval).min(end);
+    while built.world.time < end - slack {
+        let world = &mut built.world;
+        let next = (((run.frame + 1) as f64) * interval).min(end);
         let max_dt = (next - world.time).max(0.0) as unisph::Real;
         if let Err(e) = world.step(max_dt) {
             bar.abandon();
             let code = fail(SIM_FAILED, e);
-            eprintln!("frames 0..={frame} in {} stay readable", dir.display());
+            eprintln!(
+                "frames 0..={} in {} stay readable",
+                run.frame,
+                dir.display()
+            );
             return code;
         }
         stats.add(&world.stats);
-        if let Some(f) = &mut log {
+        if let Some(f) = &mut run.log {
             log_step(f, world);
         }
-        if world.time >= next - 1e-6 * interval && frame < frames {
-            frame += 1;
-            if let Err(e) = writer.write(frame, world) {
+        if world.time >= next - 1e-6 * interval && run.frame < frames {
+            run.frame += 1;
+            if let Err(e) = run.writer.write(run.frame, world) {
                 bar.abandon();
                 return fail(
                     SIM_FAILED,
-                    format!("writing frame {frame} to {}: {e}", dir.display()),
+                    format!("writing frame {} to {}: {e}", run.frame, dir.display()),
                 );
             }
-            bar.set_position(frame);
+            bar.set_position(run.frame);
         }
         let since = last_report.0.elapsed().as_secs_f64();
         if since > 0.5 {
             rate = (world.steps - last_report.1) as f64 / since;
             last_report = (Instant::now(), world.steps);
         }
-        if world.steps % 16 == 0 {
+        if world.steps.is_multiple_of(16) {
             bar.set_message(format!(
                 "t = {:.4} s, {rate:.0} steps/s, dt {:.2e} s, {n} particles{}",
                 world.time,
@@ -462,15 +755,45 @@ fn run_on_pool(opts: &Options) -> ExitCode {
                 solver_status(&world.stats)
             ));
         }
+        if let (Some(at), Some(every)) = (checkpoint_at, run.checkpoint_every) {
+            if world.time >= at - 1e-6 * every {
+                if let Err(code) = run.checkpoint(built) {
+                    bar.abandon();
+                    return code;
+                }
+                checkpoint_at = Some(next_checkpoint(built.world.time, every));
+            }
+        }
+        if let Some((signal, code)) = crate::signals::requested() {
+            bar.abandon();
+            if let Err(code) = run.checkpoint(built) {
+                return code;
+            }
+            eprintln!(
+                "stopped by {signal} at t = {:.4} s (step {}, frame {}): the checkpoint is in {}; `unisph resume {}` goes on",
+                built.world.time,
+                built.world.steps,
+                run.frame,
+                dir.join(CHECKPOINT).display(),
+                dir.display()
+            );
+            return ExitCode::from(code);
+        }
     }
     bar.finish_and_clear();
+    if run.final_checkpoint {
+        if let Err(code) = run.checkpoint(built) {
+            return code;
+        }
+    }
+    let world = &built.world;
     let wall = start.elapsed().as_secs_f64();
-    let steps = world.steps.max(1);
+    let steps = (world.steps - first_step).max(1);
     println!(
         "done: {} s simulated in {} steps, {} frames in {}",
         format_args!("{:.4}", world.time),
         world.steps,
-        frame + 1,
+        run.frame + 1,
         dir.display()
     );
     println!(
@@ -486,7 +809,7 @@ fn run_on_pool(opts: &Options) -> ExitCode {
         );
     }
     print!("{}", stats.summary());
-    if opts.profile {
+    if run.profile {
         print!("{}", world.profile.report());
     }
     ExitCode::SUCCESS
@@ -508,11 +831,11 @@ fn solver_status(s: &unisph::report::StepStats) -> String {
 /// `--log-steps FILE`: one CSV line per step, a pair of columns per solve the world reports and
 /// one per count.
 fn step_log(
-    opts: &Options,
+    path: Option<&Path>,
     world: &unisph::World,
 ) -> Result<Option<std::io::BufWriter<std::fs::File>>, ExitCode> {
     use std::io::Write;
-    let Some(path) = opts.log_steps.as_ref() else {
+    let Some(path) = path else {
         return Ok(None);
     };
     let bad = |e: std::io::Error| fail(BAD_INPUT, format!("--log-steps {}: {e}", path.display()));

@@ -19,6 +19,21 @@ impl PvdSeries {
         }
     }
 
+    /// A series that goes on from `entries` (a resumed run), written at once.
+    pub fn resumed(path: &Path, entries: Vec<(f64, String)>) -> std::io::Result<Self> {
+        let s = Self {
+            path: path.to_path_buf(),
+            entries,
+        };
+        write_atomic(&s.path, s.encode().as_bytes())?;
+        Ok(s)
+    }
+
+    /// (time, frame file) of every frame listed.
+    pub fn entries(&self) -> &[(f64, String)] {
+        &self.entries
+    }
+
     pub fn push(&mut self, time: f64, relative_file: &str) -> std::io::Result<()> {
         self.entries.push((time, relative_file.to_string()));
         write_atomic(&self.path, self.encode().as_bytes())
