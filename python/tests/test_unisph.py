@@ -550,3 +550,36 @@ def test_granular_fields_reach_numpy_and_frames(tmp_path):
     head = (tmp_path / "sand.ply").read_bytes()[:600].decode("latin-1")
     for name in names:
         assert f"property float {name}" in head, name
+
+
+def test_a_saved_simulation_loads_and_goes_on_bit_for_bit(tmp_path):
+    # Saved mid-run and loaded into a new Simulation (on another pool), the next 0.05 s give the
+    # same steps and the same bits as the simulation that saved it; a kinematic body's scripted
+    # velocity is part of the state. A damaged or foreign file is refused (issue 23).
+    for name, scene in (("dam break", small_dam_break()), ("bodies", bodies_scene())):
+        sim = unisph.Simulation.from_dict(scene, threads=1)
+        if name == "bodies":
+            sim.set_body_velocity(1, [0.5, 0.0, 0.0])
+        sim.advance(0.05)
+        path = tmp_path / f"{name}.checkpoint"
+        sim.save(path)
+        saved_steps = sim.step_count
+        sim.advance(0.05)
+        back = unisph.Simulation.load(path, threads=2)
+        assert back.step_count == saved_steps and back.time == pytest.approx(0.05)
+        back.advance(0.05)
+        assert back.step_count == sim.step_count > saved_steps, name
+        for field in ("position", "velocity", "density", "pressure"):
+            assert np.array_equal(getattr(sim, field), getattr(back, field)), (name, field)
+        assert np.array_equal(sim.body_position, back.body_position), name
+    good = path.read_bytes()
+    bad = bytearray(good)
+    bad[len(bad) // 2] ^= 1
+    path.write_bytes(bytes(bad))
+    with pytest.raises(unisph.SceneError, match="damaged checkpoint"):
+        unisph.Simulation.load(path)
+    path.write_bytes(b'{"simulation": {}}')
+    with pytest.raises(unisph.SceneError, match="not a unisph checkpoint"):
+        unisph.Simulation.load(path)
+    with pytest.raises(unisph.SceneError, match="cannot read the checkpoint"):
+        unisph.Simulation.load(tmp_path / "missing.checkpoint")

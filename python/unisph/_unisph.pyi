@@ -42,6 +42,20 @@ class Simulation:
         """Build a scene given as a dict with a scene file's layout. Raises TypeError if `scene`
         is not a dict, SceneError if it is refused. Relative paths resolve against `base_dir`.
         `threads` and `max_memory` as in `from_file`."""
+    @staticmethod
+    def load(
+        path: Union[str, os.PathLike[str]],
+        threads: Optional[int] = None,
+        max_memory: Optional[int] = None,
+    ) -> "Simulation":
+        """Go on from a checkpoint written by `save` (or by `unisph run --checkpoint-every`):
+        the scene is built again and its state loaded, so stepping gives what the saved
+        simulation would have, bit for bit. Raises SceneError for a damaged or foreign file, or
+        a scene that no longer builds. `threads` and `max_memory` as in `from_file`."""
+    def save(self, path: Union[str, os.PathLike[str]]) -> None:
+        """Write a checkpoint of the simulation as it stands (atomically): every particle field,
+        the solvers' warm starts, each method's state, the clock and the scene. Raises
+        SimulationError if the file cannot be written."""
 
     @property
     def threads(self) -> Optional[int]:

@@ -16,7 +16,8 @@ use unisph::parallel::{cores, max_threads};
 use unisph::report::SolveReport;
 use unisph::{Real, Vec3, World};
 use unisph_io::Frame;
-use unisph_scene::{schema, Built};
+use unisph_scene::resume::Origin;
+use unisph_scene::Built;
 
 create_exception!(
     unisph,
@@ -46,6 +47,8 @@ const LANDING: f64 = 1e-6;
 #[pyclass(module = "unisph")]
 struct Simulation {
     built: Built,
+    /// The scene as built, for checkpoints.
+    origin: Origin,
     /// Index of the next frame time (k / frame_rate) the run has not reached yet.
     next_frame: u64,
     /// A thread pool of this simulation's own (`threads=`), or rayon's global one.
@@ -63,7 +66,7 @@ fn memory_limit(max_memory: Option<i64>) -> PyResult<Option<u64>> {
 }
 
 impl Simulation {
-    fn new(built: Built, threads: Option<i64>) -> PyResult<Self> {
+    fn new(built: Built, origin: Origin, threads: Option<i64>) -> PyResult<Self> {
         let pool = match threads {
             None => None,
             Some(n) if n <= 0 => {
@@ -87,6 +90,7 @@ impl Simulation {
         };
         Ok(Self {
             built,
+            origin,
             next_frame: 1,
             pool,
         })
@@ -255,9 +259,59 @@ impl Simulation {
     #[staticmethod]
     #[pyo3(signature = (path, threads=None, max_memory=None))]
     fn from_file(path: PathBuf, threads: Option<i64>, max_memory: Option<i64>) -> PyResult<Self> {
-        let built =
-            unisph_scene::load_within(&path, memory_limit(max_memory)?).map_err(scene_error)?;
-        Self::new(built, threads)
+        let limit = memory_limit(max_memory)?;
+        let file = path.display().to_string();
+        let origin = Origin::of_file(&path).map_err(scene_error)?;
+        let built = origin
+            .build(limit)
+            .map_err(|e| scene_error(e.in_file(&file)))?;
+        Self::new(built, origin, threads)
+    }
+
+    /// A simulation that goes on from the checkpoint at `path` (written by `save` or by
+    /// `unisph run --checkpoint-every`): its scene is built again and its state loaded, so that
+    /// stepping it gives what the saved simulation would have, bit for bit. Meshes are read
+    /// again from where the scene had them. A damaged or foreign file raises SceneError.
+    #[staticmethod]
+    #[pyo3(signature = (path, threads=None, max_memory=None))]
+    fn load(
+        py: Python<'_>,
+        path: PathBuf,
+        threads: Option<i64>,
+        max_memory: Option<i64>,
+    ) -> PyResult<Self> {
+        let limit = memory_limit(max_memory)?;
+        let file = path.display().to_string();
+        let bytes = std::fs::read(&path)
+            .map_err(|e| SceneError::new_err(format!("{file}: cannot read the checkpoint: {e}")))?;
+        let (built, origin, extra) = py
+            .detach(|| unisph_scene::resume::load(&bytes, &file, limit))
+            .map_err(scene_error)?;
+        let mut sim = Self::new(built, origin, threads)?;
+        // The CLI's checkpoints count frames of their own; Python's next frame follows the clock.
+        sim.next_frame = match extra.get("next_frame").and_then(|v| v.as_u64()) {
+            Some(k) => k,
+            None => {
+                let t = sim.built.world.time * sim.built.config.frame_rate;
+                (t * (1.0 + LANDING)).floor() as u64 + 1
+            }
+        };
+        Ok(sim)
+    }
+
+    /// Write a checkpoint of the simulation as it stands to `path` (atomically): every particle
+    /// field, the solvers' warm starts, each method's state, the clock and the scene.
+    /// `Simulation.load(path)` goes on from it bit for bit.
+    fn save(&mut self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let extra = serde_json::json!({ "next_frame": self.next_frame });
+        let (world, origin) = (&mut self.built.world, &self.origin);
+        let bytes = py.detach(|| unisph_scene::resume::save(world, origin, extra));
+        unisph_io::write_atomic(&path, &bytes).map_err(|e| {
+            SimulationError::new_err(format!(
+                "{}: cannot write the checkpoint: {e}",
+                path.display()
+            ))
+        })
     }
 
     /// Build a scene given as a dict with the layout of a scene file. Relative paths in it (meshes)
@@ -284,11 +338,12 @@ impl Simulation {
             .call_method1("dumps", (scene,))
             .and_then(|t| t.extract())
             .map_err(|e| SceneError::new_err(format!("<dict>: not expressible as JSON: {e}")))?;
-        let parsed = schema::parse(&text).map_err(|e| scene_error(e.in_file("<dict>")))?;
         let dir = base_dir.unwrap_or_else(|| PathBuf::from("."));
-        let built = unisph_scene::build_within(&parsed, &dir, name, limit)
+        let origin = Origin::new(text, &dir, name);
+        let built = origin
+            .build(limit)
             .map_err(|e| scene_error(e.in_file("<dict>")))?;
-        Self::new(built, threads)
+        Self::new(built, origin, threads)
     }
 
     /// Threads of this simulation's own pool, or None for rayon's global pool (all cores).
