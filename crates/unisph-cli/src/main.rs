@@ -32,55 +32,20 @@ enum Command {
         /// Output folder [default: out/<scene name>].
         #[arg(short, long)]
         output: Option<PathBuf>,
-        /// End time in seconds, overriding the scene's simulation.end_time.
-        #[arg(long)]
-        end_time: Option<f64>,
-        /// Worker threads [default: all cores]. Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Print the time spent in each stage of the step at the end.
-        #[arg(long)]
-        profile: bool,
-        /// Write one CSV line per step (time, Δt, solver iterations and errors) to this file.
-        #[arg(long, value_name = "FILE")]
-        log_steps: Option<PathBuf>,
-        /// Refuse a scene that would need more memory than this (bytes, or with K, M, G, T)
-        /// [default: the memory available when it starts].
-        #[arg(long, value_name = "SIZE", value_parser = run::parse_size)]
-        max_memory: Option<u64>,
         /// Replace the frames of an earlier run in the output folder (without it, such a
         /// folder is refused).
         #[arg(long)]
         overwrite: bool,
-        /// Write a checkpoint every T simulated seconds and at the end, to
-        /// OUT/checkpoint.bin (Ctrl-C and SIGTERM write one whatever this says).
-        #[arg(long, value_name = "T")]
-        checkpoint_every: Option<f64>,
+        #[command(flatten)]
+        stepping: run::Stepping,
     },
     /// Go on with a run from the checkpoint in its output folder: the frames are the ones the
     /// run would have written, bit for bit.
     Resume {
         /// The run's output folder (holding checkpoint.bin).
         output: PathBuf,
-        /// End time in seconds [default: the run's].
-        #[arg(long)]
-        end_time: Option<f64>,
-        /// Worker threads [default: all cores]. Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Print the time spent in each stage of the step at the end.
-        #[arg(long)]
-        profile: bool,
-        /// Write one CSV line per step of the resumed part to this file.
-        #[arg(long, value_name = "FILE")]
-        log_steps: Option<PathBuf>,
-        /// Refuse to go on if the run would need more memory than this (bytes, or with K, M,
-        /// G, T) [default: the memory available when it starts].
-        #[arg(long, value_name = "SIZE", value_parser = run::parse_size)]
-        max_memory: Option<u64>,
-        /// Simulated seconds between checkpoints [default: the run's].
-        #[arg(long, value_name = "T")]
-        checkpoint_every: Option<f64>,
+        #[command(flatten)]
+        stepping: run::Stepping,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
@@ -145,41 +110,17 @@ fn dispatch(cli: Cli) -> ExitCode {
         Command::Run {
             scene,
             output,
-            end_time,
-            threads,
-            profile,
-            log_steps,
-            max_memory,
             overwrite,
-            checkpoint_every,
+            stepping,
         } => run::run(&run::Options {
             scene,
             output,
-            end_time,
-            threads,
-            profile,
-            log_steps,
-            max_memory,
             overwrite,
-            checkpoint_every,
+            stepping,
         }),
-        Command::Resume {
-            output,
-            end_time,
-            threads,
-            profile,
-            log_steps,
-            max_memory,
-            checkpoint_every,
-        } => run::resume(&run::ResumeOptions {
-            output,
-            end_time,
-            threads,
-            profile,
-            log_steps,
-            max_memory,
-            checkpoint_every,
-        }),
+        Command::Resume { output, stepping } => {
+            run::resume(&run::ResumeOptions { output, stepping })
+        }
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {
             print!("validation cases:\n{}", validate::list());

@@ -14,24 +14,38 @@ use crate::{BAD_INPUT, SIM_FAILED};
 pub struct Options {
     pub scene: PathBuf,
     pub output: Option<PathBuf>,
-    pub end_time: Option<f64>,
-    pub threads: Option<usize>,
-    pub profile: bool,
-    pub log_steps: Option<PathBuf>,
-    pub max_memory: Option<u64>,
     pub overwrite: bool,
-    /// Simulated seconds between checkpoints.
-    pub checkpoint_every: Option<f64>,
+    pub stepping: Stepping,
 }
 
-/// `unisph resume`: what may change from the run it goes on from.
+/// `unisph resume`: the run's output folder, and what may change from the run.
 pub struct ResumeOptions {
     pub output: PathBuf,
+    pub stepping: Stepping,
+}
+
+/// How `run` and `resume` step and report.
+#[derive(clap::Args)]
+pub struct Stepping {
+    /// End time in seconds [run: the scene's simulation.end_time; resume: the run's].
+    #[arg(long)]
     pub end_time: Option<f64>,
+    /// Worker threads [default: all cores]. Results do not depend on it.
+    #[arg(long)]
     pub threads: Option<usize>,
+    /// Print the time spent in each stage of the step at the end.
+    #[arg(long)]
     pub profile: bool,
+    /// Write one CSV line per step (time, Δt, solver iterations and errors) to this file.
+    #[arg(long, value_name = "FILE")]
     pub log_steps: Option<PathBuf>,
+    /// Refuse a scene that would need more memory than this (bytes, or with K, M, G, T)
+    /// [default: the memory available when it starts].
+    #[arg(long, value_name = "SIZE", value_parser = parse_size)]
     pub max_memory: Option<u64>,
+    /// Write a checkpoint to OUT/checkpoint.bin every T simulated seconds and at the end
+    /// [resume: the run's]; Ctrl-C and SIGTERM write one whatever this says.
+    #[arg(long, value_name = "T")]
     pub checkpoint_every: Option<f64>,
 }
 
@@ -436,7 +450,7 @@ fn peak_rss() -> Option<u64> {
 }
 
 pub fn run(opts: &Options) -> ExitCode {
-    if let Some(n) = opts.threads {
+    if let Some(n) = opts.stepping.threads {
         if let Err(e) = use_threads(n) {
             return fail(BAD_INPUT, e);
         }
@@ -471,11 +485,11 @@ fn checkpoint_every(t: Option<f64>) -> Result<Option<f64>, ExitCode> {
 }
 
 fn run_on_pool(opts: &Options) -> ExitCode {
-    let every = match checkpoint_every(opts.checkpoint_every) {
+    let every = match checkpoint_every(opts.stepping.checkpoint_every) {
         Ok(t) => t,
         Err(code) => return code,
     };
-    let (mut built, origin) = match load(&opts.scene, opts.max_memory) {
+    let (mut built, origin) = match load(&opts.scene, opts.stepping.max_memory) {
         Ok(b) => b,
         Err(code) => return code,
     };
@@ -486,7 +500,7 @@ fn run_on_pool(opts: &Options) -> ExitCode {
             100.0 * unisph_scene::START_OVERLAP
         );
     }
-    if let Some(t) = opts.end_time {
+    if let Some(t) = opts.stepping.end_time {
         match end_time(t, &built) {
             Ok(t) => built.config.end_time = t,
             Err(code) => return code,
@@ -520,7 +534,7 @@ fn run_on_pool(opts: &Options) -> ExitCode {
             format!("writing frame 0 to {}: {e}", dir.display()),
         );
     }
-    let log = match step_log(opts.log_steps.as_deref(), &built.world) {
+    let log = match step_log(opts.stepping.log_steps.as_deref(), &built.world) {
         Ok(l) => l,
         Err(code) => return code,
     };
@@ -533,14 +547,14 @@ fn run_on_pool(opts: &Options) -> ExitCode {
             frame: 0,
             checkpoint_every: every,
             final_checkpoint: every.is_some(),
-            profile: opts.profile,
+            profile: opts.stepping.profile,
             log,
         },
     )
 }
 
 pub fn resume(opts: &ResumeOptions) -> ExitCode {
-    if let Some(n) = opts.threads {
+    if let Some(n) = opts.stepping.threads {
         if let Err(e) = use_threads(n) {
             return fail(BAD_INPUT, e);
         }
@@ -566,11 +580,11 @@ fn resume_on_pool(opts: &ResumeOptions) -> ExitCode {
         Err(e) => return fail(BAD_INPUT, format!("{file}: {e}")),
     };
     let (mut built, origin, extra) =
-        match unisph_scene::resume::load(&bytes, &file, opts.max_memory) {
+        match unisph_scene::resume::load(&bytes, &file, opts.stepping.max_memory) {
             Ok(x) => x,
             Err(e) => return fail(BAD_INPUT, e),
         };
-    if let Err(code) = within_memory(&built, &file, opts.max_memory) {
+    if let Err(code) = within_memory(&built, &file, opts.stepping.max_memory) {
         return code;
     }
     let state: RunState = match serde_json::from_value(extra) {
@@ -582,12 +596,13 @@ fn resume_on_pool(opts: &ResumeOptions) -> ExitCode {
             )
         }
     };
-    built.config.end_time = match opts.end_time.map(|t| end_time(t, &built)) {
+    built.config.end_time = match opts.stepping.end_time.map(|t| end_time(t, &built)) {
         Some(Ok(t)) => t,
         Some(Err(code)) => return code,
         None => f64::from_bits(state.end_time),
     };
     let every = opts
+        .stepping
         .checkpoint_every
         .or(state.checkpoint_every.map(f64::from_bits));
     let every = match checkpoint_every(every) {
@@ -611,7 +626,7 @@ fn resume_on_pool(opts: &ResumeOptions) -> ExitCode {
             )
         }
     };
-    let log = match step_log(opts.log_steps.as_deref(), &built.world) {
+    let log = match step_log(opts.stepping.log_steps.as_deref(), &built.world) {
         Ok(l) => l,
         Err(code) => return code,
     };
@@ -642,7 +657,7 @@ fn resume_on_pool(opts: &ResumeOptions) -> ExitCode {
             // The folder's checkpoint stays that of its last state, not of a state the
             // frames are past.
             final_checkpoint: true,
-            profile: opts.profile,
+            profile: opts.stepping.profile,
             log,
         },
     )
