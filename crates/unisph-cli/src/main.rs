@@ -3,6 +3,7 @@
 //! Exit codes: 0 done, 2 bad input (scene, arguments), 3 the simulation failed; 130 and 143
 //! stopped by Ctrl-C or SIGTERM, with a checkpoint.
 
+mod render;
 mod run;
 mod signals;
 mod validate;
@@ -47,6 +48,32 @@ enum Command {
         #[command(flatten)]
         stepping: run::Stepping,
     },
+    /// Draw each VTU frame of a run as a PNG (OUT/png/): particles as shaded spheres coloured
+    /// by an attribute, with a colour bar and the time.
+    Render {
+        /// The run's output folder.
+        output: PathBuf,
+        /// The attribute that colours the particles (its length for a vector) [default:
+        /// velocity, else pressure, else density]; `material` colours by material.
+        #[arg(long)]
+        attribute: Option<String>,
+        /// Image size in pixels.
+        #[arg(long, default_value = "1280x720", value_parser = render::parse_size)]
+        size: (u32, u32),
+        /// Camera position x,y,z in metres [default: framing every frame from the front right,
+        /// above].
+        #[arg(long, value_name = "X,Y,Z", value_parser = render::parse_point, allow_hyphen_values = true)]
+        camera_position: Option<[f32; 3]>,
+        /// The point the camera looks at, x,y,z in metres [default: the frames' centre].
+        #[arg(long, value_name = "X,Y,Z", value_parser = render::parse_point, allow_hyphen_values = true)]
+        camera_target: Option<[f32; 3]>,
+        /// Vertical field of view in degrees [default: 35].
+        #[arg(long, value_parser = parse_fov)]
+        fov: Option<f32>,
+        /// Worker threads [default: all cores]. Images do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
         /// Scene file (JSON).
@@ -78,6 +105,16 @@ enum Command {
         #[arg(long)]
         threads: Option<usize>,
     },
+}
+
+/// A field of view in degrees, in (1, 170).
+fn parse_fov(text: &str) -> Result<f32, String> {
+    match text.parse::<f32>() {
+        Ok(f) if f > 1.0 && f < 170.0 => Ok(f),
+        _ => Err(format!(
+            "expected a field of view between 1 and 170 degrees, found `{text}`"
+        )),
+    }
 }
 
 /// Exit code for refused input.
@@ -121,6 +158,23 @@ fn dispatch(cli: Cli) -> ExitCode {
         Command::Resume { output, stepping } => {
             run::resume(&run::ResumeOptions { output, stepping })
         }
+        Command::Render {
+            output,
+            attribute,
+            size,
+            camera_position,
+            camera_target,
+            fov,
+            threads,
+        } => render::render_frames(&render::Options {
+            output,
+            attribute,
+            size,
+            camera_position,
+            camera_target,
+            fov,
+            threads,
+        }),
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {
             print!("validation cases:\n{}", validate::list());

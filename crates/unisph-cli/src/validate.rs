@@ -269,8 +269,9 @@ fn hydrostatic(world: &mut World, reference: &[(f64, f64)]) -> Result<Curve, Str
         .collect())
 }
 
-/// A TrueType font for the plot's text, from UNISPH_FONT or the usual system places.
-fn font() -> Option<&'static [u8]> {
+/// A TrueType font for the text of plots and images, from UNISPH_FONT or the usual system
+/// places (read once).
+pub fn font() -> Option<&'static [u8]> {
     let candidates = std::env::var("UNISPH_FONT").into_iter().chain(
         [
             "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",

@@ -1403,3 +1403,66 @@ fn output_folders_are_kept_apart_and_a_crushed_fluid_stops_the_run() {
         "{stderr}"
     );
 }
+
+/// `unisph render` draws every VTU frame of a run as a PNG of the size asked for, the particles
+/// over the background and the colour bar at its place; an attribute the frames do not hold, or
+/// a folder without frames, is refused with exit 2.
+#[test]
+fn render_draws_each_frame_and_refuses_what_it_cannot_draw() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    let o = out_dir.to_str().unwrap();
+    let scene = scenes().join("dam_break.json");
+    let run = unisph(&["run", scene.to_str().unwrap(), "-o", o, "--end-time", "0.1"]);
+    assert_eq!(
+        run.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r = unisph(&["render", o, "--size", "320x180", "--attribute", "pressure"]);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let pngs: Vec<_> = files_under(&out_dir.join("png"));
+    assert_eq!(pngs.len(), 4, "{pngs:?}");
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(out_dir.join("png/dam_break_000003.png")).unwrap(),
+    ));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (320, 180));
+    let px = |x: u32, y: u32| {
+        let i = 3 * (y * 320 + x) as usize;
+        [buf[i], buf[i + 1], buf[i + 2]]
+    };
+    let (x0, y0, x1, y1) = unisph_io::render::colorbar_rect(320, 180);
+    assert_eq!(px((x0 + x1) / 2, y0), unisph_io::render::colormap(1.0));
+    assert_eq!(px((x0 + x1) / 2, y1 - 1), unisph_io::render::colormap(0.0));
+    // The fluid block fills a good part of the framed view.
+    let drawn = (0..180)
+        .flat_map(|y| (0..x0).map(move |x| (x, y)))
+        .filter(|&(x, y)| px(x, y) != unisph_io::render::BACKGROUND)
+        .count();
+    assert!(drawn > 320 * 180 / 20, "{drawn} pixels drawn");
+
+    let bad = unisph(&["render", o, "--attribute", "vorticity"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--attribute vorticity: the frames of")
+            && err.contains("velocity, density, pressure, material"),
+        "{err}"
+    );
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let none = unisph(&["render", empty.to_str().unwrap()]);
+    assert_eq!(none.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&none.stderr).contains("no VTU frames"));
+    let size = unisph(&["render", o, "--size", "10x10"]);
+    assert_eq!(size.status.code(), Some(2));
+}

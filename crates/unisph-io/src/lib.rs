@@ -6,12 +6,15 @@ mod bodies;
 mod frame;
 mod ply;
 mod pvd;
+mod read;
+pub mod render;
 mod vtu;
 
 pub use bodies::{body_csv_rows, BODY_CSV_HEADER};
 pub use frame::{Column, Frame, UnknownField};
 pub use ply::write_ply;
 pub use pvd::PvdSeries;
+pub use read::{read_vtu, FrameData, PointArray};
 pub use vtu::write_vtu;
 
 use std::io::Write;

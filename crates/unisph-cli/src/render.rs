@@ -1,0 +1,302 @@
+//! `unisph render OUT`: a PNG per VTU frame of a run, particles as shaded spheres coloured by an
+//! attribute, with a colour bar and the time (`unisph_io::render`).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use unisph_io::render::{render, Camera, Coloring, Decor};
+use unisph_io::FrameData;
+
+use crate::BAD_INPUT;
+
+pub struct Options {
+    pub output: PathBuf,
+    pub attribute: Option<String>,
+    pub size: (u32, u32),
+    pub camera_position: Option<[f32; 3]>,
+    pub camera_target: Option<[f32; 3]>,
+    pub fov: Option<f32>,
+    pub threads: Option<usize>,
+}
+
+fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(code)
+}
+
+/// `WxH` (or `W×H`): an image size in pixels, 16 to 8192 each way.
+pub fn parse_size(text: &str) -> Result<(u32, u32), String> {
+    let parts: Vec<&str> = text.split(['x', 'X', '×']).collect();
+    match parts[..] {
+        [w, h] => match (w.trim().parse::<u32>(), h.trim().parse::<u32>()) {
+            (Ok(w), Ok(h)) if (16..=8192).contains(&w) && (16..=8192).contains(&h) => Ok((w, h)),
+            _ => Err(format!(
+                "expected WxH with 16 to 8192 pixels each, such as 1280x720, found `{text}`"
+            )),
+        },
+        _ => Err(format!("expected WxH, such as 1280x720, found `{text}`")),
+    }
+}
+
+/// `x,y,z`: a point in metres.
+pub fn parse_point(text: &str) -> Result<[f32; 3], String> {
+    let v: Vec<Option<f32>> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f32>().ok().filter(|x| x.is_finite()))
+        .collect();
+    match v[..] {
+        [Some(x), Some(y), Some(z)] => Ok([x, y, z]),
+        _ => Err(format!(
+            "expected three numbers x,y,z in metres, found `{text}`"
+        )),
+    }
+}
+
+/// The VTU frames of a run's folder, in frame order (the rigid bodies' series left out).
+fn frame_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.join("vtu"))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| {
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            name.ends_with(".vtu") && !name.starts_with('.') && !name.contains("_bodies_")
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// The particle radius of the run's scene (its copy in the output folder) and the edges of its
+/// box containers.
+#[allow(clippy::type_complexity)]
+fn scene_of(dir: &Path) -> Result<(f32, Vec<([f32; 3], [f32; 3])>), String> {
+    let path = dir.join("scene.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let radius = v
+        .pointer("/simulation/particle_radius")
+        .and_then(|r| r.as_f64())
+        .filter(|r| *r > 0.0 && r.is_finite())
+        .map(|r| r as f32)
+        .ok_or_else(|| format!("{}: no simulation.particle_radius", path.display()))?;
+    let point = |p: Option<&serde_json::Value>| -> Option<[f32; 3]> {
+        let a = p?.as_array()?;
+        let c: Vec<f32> = a
+            .iter()
+            .filter_map(|x| x.as_f64())
+            .map(|x| x as f32)
+            .collect();
+        (c.len() == 3).then(|| [c[0], c[1], c[2]])
+    };
+    let mut lines = Vec::new();
+    for o in v["objects"].as_array().into_iter().flatten() {
+        if o["type"] != "box_container" {
+            continue;
+        }
+        let (Some(lo), Some(hi)) = (point(o.get("min")), point(o.get("max"))) else {
+            continue;
+        };
+        let corner = |k: usize| [0, 1, 2].map(|a| if k >> a & 1 == 1 { hi[a] } else { lo[a] });
+        for k in 0..8 {
+            for a in 0..3 {
+                if k >> a & 1 == 0 {
+                    lines.push((corner(k), corner(k | 1 << a)));
+                }
+            }
+        }
+    }
+    Ok((radius, lines))
+}
+
+/// The value drawn for each particle: the attribute, or its length for a vector.
+fn values(frame: &FrameData, name: &str) -> Option<Vec<f32>> {
+    let a = frame.array(name)?;
+    Some(match a.components {
+        1 => a.values.clone(),
+        c => a
+            .values
+            .chunks_exact(c)
+            .map(|v| v.iter().map(|x| x * x).sum::<f32>().sqrt())
+            .collect(),
+    })
+}
+
+pub fn render_frames(opts: &Options) -> ExitCode {
+    if let Some(n) = opts.threads {
+        if let Err(e) = crate::run::use_threads(n) {
+            return fail(BAD_INPUT, e);
+        }
+    }
+    let dir = &opts.output;
+    let files = match frame_files(dir) {
+        Ok(f) if !f.is_empty() => f,
+        Ok(_) | Err(_) => {
+            return fail(
+                BAD_INPUT,
+                format!(
+                    "{}: no VTU frames in {}/vtu (render reads the frames of a run whose output.formats has \"vtu\")",
+                    dir.display(),
+                    dir.display()
+                ),
+            )
+        }
+    };
+    let (radius, walls) = match scene_of(dir) {
+        Ok(r) => r,
+        Err(e) => return fail(BAD_INPUT, e),
+    };
+    let read = |f: &Path| unisph_io::read_vtu(f).map_err(|e| fail(BAD_INPUT, e));
+    // First pass: the bounds of every frame (one camera for the whole series) and the
+    // attribute's range (one colour scale).
+    let first = match read(&files[0]) {
+        Ok(f) => f,
+        Err(code) => return code,
+    };
+    let names: Vec<&str> = first.arrays.iter().map(|a| a.name.as_str()).collect();
+    let attribute =
+        match &opts.attribute {
+            Some(a) if names.contains(&a.as_str()) => Some(a.clone()),
+            Some(a) => {
+                return fail(
+                    BAD_INPUT,
+                    format!(
+                    "--attribute {a}: the frames of {} hold {} (output.attributes of the scene)",
+                    dir.display(),
+                    if names.is_empty() { "none".to_string() } else { names.join(", ") }
+                ),
+                )
+            }
+            None => ["velocity", "pressure", "density"]
+                .iter()
+                .find(|n| names.contains(n))
+                .map(|n| n.to_string()),
+        };
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    let (mut vmin, mut vmax) = (f32::INFINITY, f32::NEG_INFINITY);
+    for (k, f) in files.iter().enumerate() {
+        let frame = if k == 0 {
+            first.clone()
+        } else {
+            match read(f) {
+                Ok(f) => f,
+                Err(code) => return code,
+            }
+        };
+        for p in &frame.points {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a] - radius);
+                hi[a] = hi[a].max(p[a] + radius);
+            }
+        }
+        if let Some(v) = attribute.as_ref().and_then(|a| values(&frame, a)) {
+            for x in v.into_iter().filter(|x| x.is_finite()) {
+                vmin = vmin.min(x);
+                vmax = vmax.max(x);
+            }
+        }
+    }
+    for &(a, b) in &walls {
+        for p in [a, b] {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+    }
+    if !lo[0].is_finite() {
+        lo = [-1.0; 3];
+        hi = [1.0; 3];
+    }
+    let (w, h) = opts.size;
+    let mut camera = Camera::framing(lo, hi, w as f32 / h as f32);
+    if let Some(p) = opts.camera_position {
+        camera.position = p;
+    }
+    if let Some(t) = opts.camera_target {
+        camera.target = t;
+    }
+    if let Some(fov) = opts.fov {
+        camera.fov = fov;
+    }
+    let unit = |name: &str| {
+        unisph::methods::fields()
+            .iter()
+            .find(|f| f.name == name)
+            .map_or("", |f| f.unit)
+    };
+    let font = crate::validate::font();
+    if font.is_none() {
+        eprintln!(
+            "note: no TrueType font found (set UNISPH_FONT to a .ttf file): images without text"
+        );
+    }
+    let png = dir.join("png");
+    if let Err(e) = std::fs::create_dir_all(&png) {
+        return fail(BAD_INPUT, format!("{}: {e}", png.display()));
+    }
+    let start = Instant::now();
+    let mut drawing = 0.0;
+    for f in &files {
+        let frame = match read(f) {
+            Ok(f) => f,
+            Err(code) => return code,
+        };
+        let coloring = match attribute.as_deref() {
+            Some("material") => Coloring::Categories(
+                values(&frame, "material")
+                    .unwrap_or_default()
+                    .iter()
+                    .map(|&m| m.max(0.0) as u32)
+                    .collect(),
+            ),
+            Some(a) => {
+                let vector = frame.array(a).is_some_and(|x| x.components > 1);
+                Coloring::Values {
+                    values: values(&frame, a).unwrap_or_default(),
+                    min: if vmin.is_finite() { vmin } else { 0.0 },
+                    max: if vmax.is_finite() { vmax } else { 1.0 },
+                    label: match (vector, unit(a)) {
+                        (true, u) => format!("|{a}| ({u})"),
+                        (false, "" | "1") => a.to_string(),
+                        (false, u) => format!("{a} ({u})"),
+                    },
+                }
+            }
+            None => Coloring::Plain,
+        };
+        let caption = format!("t = {:.3} s", frame.time);
+        let t = Instant::now();
+        let decor = Decor {
+            lines: &walls,
+            caption: Some(&caption),
+            font,
+        };
+        let image = render(&frame.points, radius, &coloring, &camera, (w, h), &decor);
+        drawing += t.elapsed().as_secs_f64();
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let out = png.join(format!("{stem}.png"));
+        if let Err(e) = unisph_io::write_atomic(&out, &image.png()) {
+            return fail(crate::SIM_FAILED, format!("writing {}: {e}", out.display()));
+        }
+    }
+    println!(
+        "rendered {} frames to {} ({w}x{h}{}): {:.0} ms per frame drawn, {:.2} s in all",
+        files.len(),
+        png.display(),
+        attribute
+            .as_ref()
+            .map(|a| format!(", coloured by {a} over [{vmin}, {vmax}] {}", unit(a)))
+            .unwrap_or_default(),
+        1e3 * drawing / files.len() as f64,
+        start.elapsed().as_secs_f64()
+    );
+    ExitCode::SUCCESS
+}
