@@ -1,6 +1,7 @@
 """The Python module against physics and its documented errors (issue #5)."""
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -583,3 +584,22 @@ def test_a_saved_simulation_loads_and_goes_on_bit_for_bit(tmp_path):
         unisph.Simulation.load(path)
     with pytest.raises(unisph.SceneError, match="cannot read the checkpoint"):
         unisph.Simulation.load(tmp_path / "missing.checkpoint")
+
+
+def test_render_returns_a_png_of_the_particles_and_jupyter_shows_it(tmp_path):
+    sim = unisph.Simulation.from_dict(small_dam_break())
+    sim.advance(0.05)
+    png = sim.render(attribute="pressure", size=(200, 120))
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert struct.unpack(">II", png[16:24]) == (200, 120)
+    assert sim.render(attribute="pressure", size=(200, 120)) == png  # the same image again
+    path = tmp_path / "now.png"
+    assert sim.render(path=path, attribute="material") == path.read_bytes()
+    assert sim._repr_png_()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert struct.unpack(">II", sim._repr_png_()[16:24]) == (640, 360)
+    with pytest.raises(ValueError, match='attribute: unknown attribute "vorticity"; expected one of velocity'):
+        sim.render(attribute="vorticity")
+    with pytest.raises(ValueError, match="size: expected"):
+        sim.render(size=(4, 4))
+    with pytest.raises(ValueError, match="fov: expected"):
+        sim.render(fov=0.0)

@@ -1,7 +1,7 @@
 """Type stubs of the native module (crates/unisph-py)."""
 
 import os
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -52,6 +52,23 @@ class Simulation:
         the scene is built again and its state loaded, so stepping gives what the saved
         simulation would have, bit for bit. Raises SceneError for a damaged or foreign file, or
         a scene that no longer builds. `threads` and `max_memory` as in `from_file`."""
+    def render(
+        self,
+        path: Optional[Union[str, os.PathLike[str]]] = None,
+        attribute: Optional[str] = "velocity",
+        size: Tuple[int, int] = (640, 360),
+        camera_position: Optional[Sequence[float]] = None,
+        camera_target: Optional[Sequence[float]] = None,
+        fov: Optional[float] = None,
+    ) -> bytes:
+        """A PNG image of the particles as they are now (also written to `path` if given): each a
+        shaded sphere of the particle radius coloured by `attribute` (a vector by its length,
+        "material" by material, None: one colour) over its present range, with a colour bar,
+        the time and the box containers' edges. The camera frames the particles unless
+        `camera_position` / `camera_target` (m) or `fov` (degrees) are given. ValueError for an
+        unknown attribute, a size outside 16..8192 or a fov outside (1, 170)."""
+    def _repr_png_(self) -> bytes:
+        """What Jupyter shows: `render()` at its defaults."""
     def save(self, path: Union[str, os.PathLike[str]]) -> None:
         """Write a checkpoint of the simulation as it stands (atomically): every particle field,
         the solvers' warm starts, each method's state, the clock and the scene. Raises

@@ -5,8 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use unisph_io::render::{render, Camera, Coloring, Decor};
-use unisph_io::FrameData;
+use unisph_io::render::{box_edges, coloring_of, render, Camera, Coloring, Decor};
 
 use crate::BAD_INPUT;
 
@@ -84,46 +83,11 @@ fn scene_of(dir: &Path) -> Result<(f32, Vec<([f32; 3], [f32; 3])>), String> {
         .filter(|r| *r > 0.0 && r.is_finite())
         .map(|r| r as f32)
         .ok_or_else(|| format!("{}: no simulation.particle_radius", path.display()))?;
-    let point = |p: Option<&serde_json::Value>| -> Option<[f32; 3]> {
-        let a = p?.as_array()?;
-        let c: Vec<f32> = a
-            .iter()
-            .filter_map(|x| x.as_f64())
-            .map(|x| x as f32)
-            .collect();
-        (c.len() == 3).then(|| [c[0], c[1], c[2]])
-    };
-    let mut lines = Vec::new();
-    for o in v["objects"].as_array().into_iter().flatten() {
-        if o["type"] != "box_container" {
-            continue;
-        }
-        let (Some(lo), Some(hi)) = (point(o.get("min")), point(o.get("max"))) else {
-            continue;
-        };
-        let corner = |k: usize| [0, 1, 2].map(|a| if k >> a & 1 == 1 { hi[a] } else { lo[a] });
-        for k in 0..8 {
-            for a in 0..3 {
-                if k >> a & 1 == 0 {
-                    lines.push((corner(k), corner(k | 1 << a)));
-                }
-            }
-        }
-    }
+    let lines = unisph_scene::box_containers(&text)
+        .into_iter()
+        .flat_map(|(lo, hi)| box_edges(lo, hi))
+        .collect();
     Ok((radius, lines))
-}
-
-/// The value drawn for each particle: the attribute, or its length for a vector.
-fn values(frame: &FrameData, name: &str) -> Option<Vec<f32>> {
-    let a = frame.array(name)?;
-    Some(match a.components {
-        1 => a.values.clone(),
-        c => a
-            .values
-            .chunks_exact(c)
-            .map(|v| v.iter().map(|x| x * x).sum::<f32>().sqrt())
-            .collect(),
-    })
 }
 
 pub fn render_frames(opts: &Options) -> ExitCode {
@@ -193,10 +157,12 @@ pub fn render_frames(opts: &Options) -> ExitCode {
                 hi[a] = hi[a].max(p[a] + radius);
             }
         }
-        if let Some(v) = attribute.as_ref().and_then(|a| values(&frame, a)) {
-            for x in v.into_iter().filter(|x| x.is_finite()) {
-                vmin = vmin.min(x);
-                vmax = vmax.max(x);
+        if let Some(a) = attribute.as_ref().and_then(|a| frame.array(a)) {
+            if let Coloring::Values { min, max, .. } =
+                coloring_of(&a.name, a.components, &a.values, None)
+            {
+                vmin = vmin.min(min);
+                vmax = vmax.max(max);
             }
         }
     }
@@ -229,7 +195,7 @@ pub fn render_frames(opts: &Options) -> ExitCode {
             .find(|f| f.name == name)
             .map_or("", |f| f.unit)
     };
-    let font = crate::validate::font();
+    let font = unisph_io::render::system_font();
     if font.is_none() {
         eprintln!(
             "note: no TrueType font found (set UNISPH_FONT to a .ttf file): images without text"
@@ -246,27 +212,13 @@ pub fn render_frames(opts: &Options) -> ExitCode {
             Ok(f) => f,
             Err(code) => return code,
         };
-        let coloring = match attribute.as_deref() {
-            Some("material") => Coloring::Categories(
-                values(&frame, "material")
-                    .unwrap_or_default()
-                    .iter()
-                    .map(|&m| m.max(0.0) as u32)
-                    .collect(),
+        let coloring = match attribute.as_deref().and_then(|a| frame.array(a)) {
+            Some(a) => coloring_of(
+                &a.name,
+                a.components,
+                &a.values,
+                (vmin <= vmax).then_some((vmin, vmax)),
             ),
-            Some(a) => {
-                let vector = frame.array(a).is_some_and(|x| x.components > 1);
-                Coloring::Values {
-                    values: values(&frame, a).unwrap_or_default(),
-                    min: if vmin.is_finite() { vmin } else { 0.0 },
-                    max: if vmax.is_finite() { vmax } else { 1.0 },
-                    label: match (vector, unit(a)) {
-                        (true, u) => format!("|{a}| ({u})"),
-                        (false, "" | "1") => a.to_string(),
-                        (false, u) => format!("{a} ({u})"),
-                    },
-                }
-            }
             None => Coloring::Plain,
         };
         let caption = format!("t = {:.3} s", frame.time);
@@ -291,10 +243,12 @@ pub fn render_frames(opts: &Options) -> ExitCode {
         "rendered {} frames to {} ({w}x{h}{}): {:.0} ms per frame drawn, {:.2} s in all",
         files.len(),
         png.display(),
-        attribute
-            .as_ref()
-            .map(|a| format!(", coloured by {a} over [{vmin}, {vmax}] {}", unit(a)))
-            .unwrap_or_default(),
+        match &attribute {
+            Some(a) if vmin <= vmax =>
+                format!(", coloured by {a} over [{vmin}, {vmax}] {}", unit(a)),
+            Some(a) => format!(", coloured by {a}"),
+            None => String::new(),
+        },
         1e3 * drawing / files.len() as f64,
         start.elapsed().as_secs_f64()
     );

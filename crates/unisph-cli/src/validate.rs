@@ -269,26 +269,9 @@ fn hydrostatic(world: &mut World, reference: &[(f64, f64)]) -> Result<Curve, Str
         .collect())
 }
 
-/// A TrueType font for the text of plots and images, from UNISPH_FONT or the usual system
-/// places (read once).
+/// A TrueType font for the plot's text.
 pub fn font() -> Option<&'static [u8]> {
-    let candidates = std::env::var("UNISPH_FONT").into_iter().chain(
-        [
-            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-            "/usr/share/fonts/TTF/DejaVuSans.ttf",
-            "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-            "/System/Library/Fonts/Supplemental/Arial.ttf",
-            "C:\\Windows\\Fonts\\arial.ttf",
-        ]
-        .into_iter()
-        .map(String::from),
-    );
-    for path in candidates {
-        if let Ok(bytes) = std::fs::read(&path) {
-            return Some(Box::leak(bytes.into_boxed_slice()));
-        }
-    }
-    None
+    unisph_io::render::system_font()
 }
 
 fn plot(

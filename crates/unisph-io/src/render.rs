@@ -106,6 +106,131 @@ pub enum Coloring {
     Plain,
 }
 
+/// The colouring by attribute `name`: `values` one per particle (`components` interleaved; a
+/// vector is drawn by its length), on `range` or the values' own; `material` by category. The
+/// colour bar's label gives the unit the methods declare for the field.
+pub fn coloring_of(
+    name: &str,
+    components: usize,
+    values: &[f32],
+    range: Option<(f32, f32)>,
+) -> Coloring {
+    let per: Vec<f32> = match components {
+        0 | 1 => values.to_vec(),
+        c => values
+            .chunks_exact(c)
+            .map(|v| v.iter().map(|x| x * x).sum::<f32>().sqrt())
+            .collect(),
+    };
+    if name == "material" {
+        return Coloring::Categories(per.iter().map(|&m| m.max(0.0) as u32).collect());
+    }
+    let (min, max) = range.unwrap_or_else(|| {
+        per.iter()
+            .filter(|x| x.is_finite())
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &x| {
+                (l.min(x), h.max(x))
+            })
+    });
+    let (min, max) = if min <= max { (min, max) } else { (0.0, 1.0) };
+    let unit = unisph::methods::fields()
+        .iter()
+        .find(|f| f.name == name)
+        .map_or("", |f| f.unit);
+    let label = match (components > 1, unit) {
+        (true, u) => format!("|{name}| ({u})"),
+        (false, "" | "1") => name.to_string(),
+        (false, u) => format!("{name} ({u})"),
+    };
+    Coloring::Values {
+        values: per,
+        min,
+        max,
+        label,
+    }
+}
+
+/// A solver number as the renderer's.
+#[allow(clippy::unnecessary_cast)] // f32 to f32 in the default build, f64 to f32 in the other
+pub fn to_f32(x: unisph::Real) -> f32 {
+    x as f32
+}
+
+/// The solver's positions as the renderer's points.
+pub fn points_of(x: &[unisph::Vec3]) -> Vec<[f32; 3]> {
+    x.iter().map(|p| p.to_array().map(to_f32)).collect()
+}
+
+/// A field's values for [`coloring_of`]: components per particle and the values interleaved.
+pub fn flat_values(values: &unisph::field::FieldValues) -> (usize, Vec<f32>) {
+    use unisph::field::FieldValues;
+    match values {
+        FieldValues::Vector(v) => (3, points_of(v).concat()),
+        FieldValues::Scalar(v) => (1, v.iter().map(|&x| to_f32(x)).collect()),
+        FieldValues::Integer(v) => (1, v.iter().map(|&x| x as f32).collect()),
+    }
+}
+
+/// The camera that frames `points` (spheres of `radius`) and `lines` in an image of `aspect`.
+pub fn framing_camera(
+    points: &[[f32; 3]],
+    radius: f32,
+    lines: &[([f32; 3], [f32; 3])],
+    aspect: f32,
+) -> Camera {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    let mut add = |p: [f32; 3], r: f32| {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a] - r);
+            hi[a] = hi[a].max(p[a] + r);
+        }
+    };
+    points.iter().for_each(|&p| add(p, radius));
+    lines.iter().for_each(|&(a, b)| {
+        add(a, 0.0);
+        add(b, 0.0);
+    });
+    if !(lo[0].is_finite() && hi[0].is_finite()) {
+        (lo, hi) = ([-1.0; 3], [1.0; 3]);
+    }
+    Camera::framing(lo, hi, aspect)
+}
+
+/// The twelve edges of the box `lo`–`hi`.
+pub fn box_edges(lo: [f32; 3], hi: [f32; 3]) -> Vec<([f32; 3], [f32; 3])> {
+    let corner = |k: usize| [0, 1, 2].map(|a| if k >> a & 1 == 1 { hi[a] } else { lo[a] });
+    let mut out = Vec::with_capacity(12);
+    for k in 0..8 {
+        for a in 0..3 {
+            if k >> a & 1 == 0 {
+                out.push((corner(k), corner(k | 1 << a)));
+            }
+        }
+    }
+    out
+}
+
+/// A TrueType font for the text of images and plots, from UNISPH_FONT or the usual system
+/// places, read once.
+pub fn system_font() -> Option<&'static [u8]> {
+    static FONT: std::sync::OnceLock<Option<Vec<u8>>> = std::sync::OnceLock::new();
+    FONT.get_or_init(|| {
+        let candidates = std::env::var("UNISPH_FONT").into_iter().chain(
+            [
+                "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+                "/usr/share/fonts/TTF/DejaVuSans.ttf",
+                "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+                "/System/Library/Fonts/Supplemental/Arial.ttf",
+                "C:\\Windows\\Fonts\\arial.ttf",
+            ]
+            .into_iter()
+            .map(String::from),
+        );
+        candidates.into_iter().find_map(|p| std::fs::read(p).ok())
+    })
+    .as_deref()
+}
+
 /// The colour map at `t` in [0, 1]: dark blue, blue, cyan, yellow, red.
 pub fn colormap(t: f32) -> [u8; 3] {
     const STOPS: [[f32; 3]; 5] = [

@@ -11,7 +11,7 @@ use numpy::{PyArray1, PyArray2, PyArrayDescrMethods, PyArrayMethods, PyUntypedAr
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 use unisph::parallel::{cores, max_threads};
 use unisph::report::SolveReport;
 use unisph::{Real, Vec3, World};
@@ -739,6 +739,101 @@ impl Simulation {
             }
         };
         written.map_err(|e| SimulationError::new_err(format!("{}: {e}", path.display())))
+    }
+
+    /// A PNG image of the particles as they are now (bytes), written to `path` too when given:
+    /// each particle a shaded sphere of the particle radius, coloured by `attribute` (a vector
+    /// by its length, "material" by material, None: one colour) over its present range, with a
+    /// colour bar, the time and the box containers' edges; `size` (width, height) in pixels;
+    /// the camera frames the particles unless `camera_position` / `camera_target` (x, y, z in
+    /// m) or `fov` (degrees) say otherwise. Raises ValueError for an unknown attribute or a bad
+    /// size, SimulationError if the file cannot be written.
+    #[pyo3(signature = (path=None, attribute=Some("velocity".to_string()), size=(640, 360), camera_position=None, camera_target=None, fov=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        path: Option<PathBuf>,
+        attribute: Option<String>,
+        size: (u32, u32),
+        camera_position: Option<[f32; 3]>,
+        camera_target: Option<[f32; 3]>,
+        fov: Option<f32>,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        use unisph_io::render::{
+            box_edges, coloring_of, flat_values, framing_camera, points_of, render, to_f32,
+            Coloring, Decor,
+        };
+        let (w, h) = size;
+        if !((16..=8192).contains(&w) && (16..=8192).contains(&h)) {
+            return Err(PyValueError::new_err(format!(
+                "size: expected (width, height) of 16 to 8192 pixels each, found ({w}, {h})"
+            )));
+        }
+        if let Some(f) = fov.filter(|f| !(*f > 1.0 && *f < 170.0)) {
+            return Err(PyValueError::new_err(format!(
+                "fov: expected 1 to 170 degrees, found {f}"
+            )));
+        }
+        let world = self.world();
+        let coloring = match attribute {
+            None => Coloring::Plain,
+            Some(name) => {
+                let known = world.fields().iter().any(|f| f.name == name);
+                let values = known.then(|| world.field(&name)).flatten().ok_or_else(|| {
+                    let known: Vec<_> = world.fields().iter().map(|f| f.name).collect();
+                    PyValueError::new_err(format!(
+                        "attribute: unknown attribute {name:?}; expected one of {}",
+                        known.join(", ")
+                    ))
+                })?;
+                let (components, flat) = flat_values(&values);
+                coloring_of(&name, components, &flat, None)
+            }
+        };
+        let points = points_of(&world.particles.x);
+        let radius = to_f32(world.settings.particle_radius);
+        let lines: Vec<_> = unisph_scene::box_containers(&self.origin.scene)
+            .into_iter()
+            .flat_map(|(lo, hi)| box_edges(lo, hi))
+            .collect();
+        let mut camera = framing_camera(&points, radius, &lines, w as f32 / h as f32);
+        if let Some(p) = camera_position {
+            camera.position = p;
+        }
+        if let Some(t) = camera_target {
+            camera.target = t;
+        }
+        if let Some(f) = fov {
+            camera.fov = f;
+        }
+        let caption = format!("t = {:.3} s", world.time);
+        let decor = Decor {
+            lines: &lines,
+            caption: Some(&caption),
+            font: unisph_io::render::system_font(),
+        };
+        let png = Self::detached(py, &self.pool, || {
+            render(&points, radius, &coloring, &camera, (w, h), &decor).png()
+        });
+        if let Some(path) = path {
+            unisph_io::write_atomic(&path, &png)
+                .map_err(|e| SimulationError::new_err(format!("{}: {e}", path.display())))?;
+        }
+        Ok(PyBytes::new(py, &png))
+    }
+
+    /// The image Jupyter and IPython show for a simulation: `render()` at its defaults.
+    fn _repr_png_<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        self.render(
+            py,
+            None,
+            Some("velocity".into()),
+            (640, 360),
+            None,
+            None,
+            None,
+        )
     }
 
     fn __repr__(&self) -> String {

@@ -33,6 +33,30 @@ pub fn load_within(path: &Path, max_memory: Option<u64>) -> Result<Built, SceneE
         .map_err(|e| e.in_file(&file))
 }
 
+/// The boxes (min, max corners, m) of a scene's `box_container` objects, read from its JSON text
+/// as far as it reads (for previews: nothing for a text that does not).
+pub fn box_containers(text: &str) -> Vec<([f32; 3], [f32; 3])> {
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(text) else {
+        return Vec::new();
+    };
+    let point = |p: Option<&serde_json::Value>| -> Option<[f32; 3]> {
+        let c: Vec<f32> = p?
+            .as_array()?
+            .iter()
+            .filter_map(|x| x.as_f64())
+            .map(|x| x as f32)
+            .collect();
+        (c.len() == 3).then(|| [c[0], c[1], c[2]])
+    };
+    v["objects"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|o| o["type"] == "box_container")
+        .filter_map(|o| Some((point(o.get("min"))?, point(o.get("max"))?)))
+        .collect()
+}
+
 /// The JSON Schema of scene files, pretty-printed.
 pub fn json_schema() -> String {
     let schema = schemars::schema_for!(Scene);
