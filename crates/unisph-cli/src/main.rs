@@ -73,6 +73,10 @@ enum Command {
         /// Worker threads [default: all cores]. Images do not depend on it.
         #[arg(long)]
         threads: Option<usize>,
+        /// Encode the frames into a video (H.264 through ffmpeg, at the scene's frame rate);
+        /// without ffmpeg on the PATH, an animated PNG beside it instead.
+        #[arg(long, value_name = "FILE.mp4")]
+        video: Option<PathBuf>,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
@@ -166,6 +170,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             camera_target,
             fov,
             threads,
+            video,
         } => render::render_frames(&render::Options {
             output,
             attribute,
@@ -174,6 +179,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             camera_target,
             fov,
             threads,
+            video,
         }),
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {

@@ -17,6 +17,122 @@ pub struct Options {
     pub camera_target: Option<[f32; 3]>,
     pub fov: Option<f32>,
     pub threads: Option<usize>,
+    /// Encode the frames into this video too.
+    pub video: Option<PathBuf>,
+}
+
+/// Where the frames of `--video` go: ffmpeg's input, or an animated PNG written here.
+enum Video {
+    Ffmpeg {
+        child: std::process::Child,
+        path: PathBuf,
+    },
+    Apng {
+        writer: png::Writer<std::io::BufWriter<std::fs::File>>,
+        path: PathBuf,
+    },
+}
+
+/// A program on the PATH.
+fn on_path(program: &str) -> Option<PathBuf> {
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|d| d.join(program))
+            .find(|p| p.is_file())
+    })
+}
+
+impl Video {
+    /// An H.264 MP4 (any extension ffmpeg knows) through ffmpeg when it is on the PATH, else an
+    /// animated PNG beside it, saying why.
+    fn open(path: &Path, (w, h): (u32, u32), fps: f64, frames: u32) -> Result<Self, String> {
+        if let Some(ffmpeg) = on_path("ffmpeg") {
+            let child = std::process::Command::new(ffmpeg)
+                .args([
+                    "-y",
+                    "-loglevel",
+                    "error",
+                    "-f",
+                    "rawvideo",
+                    "-pix_fmt",
+                    "rgb24",
+                ])
+                .args([
+                    "-s",
+                    &format!("{w}x{h}"),
+                    "-r",
+                    &format!("{fps}"),
+                    "-i",
+                    "-",
+                ])
+                .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
+                // yuv420p wants even sizes.
+                .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+                .arg(path)
+                .stdin(std::process::Stdio::piped())
+                .spawn()
+                .map_err(|e| format!("--video: cannot start ffmpeg: {e}"))?;
+            return Ok(Video::Ffmpeg {
+                child,
+                path: path.to_path_buf(),
+            });
+        }
+        let apng = path.with_extension("png");
+        eprintln!(
+            "note: ffmpeg is not on the PATH, so no {}: writing an animated PNG, {}, instead",
+            path.display(),
+            apng.display()
+        );
+        let file = std::fs::File::create(&apng).map_err(|e| format!("{}: {e}", apng.display()))?;
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let delay = (1000.0 / fps).round().clamp(1.0, 65535.0) as u16;
+        let writer = enc
+            .set_animated(frames.max(1), 0)
+            .and_then(|_| enc.set_frame_delay(delay, 1000))
+            .and_then(|_| enc.write_header())
+            .map_err(|e| format!("{}: {e}", apng.display()))?;
+        Ok(Video::Apng { writer, path: apng })
+    }
+
+    fn push(&mut self, rgb: &[u8]) -> Result<(), String> {
+        use std::io::Write;
+        match self {
+            Video::Ffmpeg { child, .. } => child
+                .stdin
+                .as_mut()
+                .map_or(Ok(()), |s| s.write_all(rgb))
+                .map_err(|e| format!("--video: ffmpeg stopped taking frames: {e}")),
+            Video::Apng { writer, path } => writer
+                .write_image_data(rgb)
+                .map_err(|e| format!("{}: {e}", path.display())),
+        }
+    }
+
+    /// Close the video; where it is.
+    fn finish(self) -> Result<PathBuf, String> {
+        match self {
+            Video::Ffmpeg { mut child, path } => {
+                drop(child.stdin.take());
+                let status = child.wait().map_err(|e| format!("--video: ffmpeg: {e}"))?;
+                if status.success() {
+                    Ok(path)
+                } else {
+                    Err(format!(
+                        "--video: ffmpeg failed ({status}) writing {}",
+                        path.display()
+                    ))
+                }
+            }
+            Video::Apng { writer, path } => {
+                writer
+                    .finish()
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                Ok(path)
+            }
+        }
+    }
 }
 
 fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
@@ -88,6 +204,17 @@ fn scene_of(dir: &Path) -> Result<(f32, Vec<([f32; 3], [f32; 3])>), String> {
         .flat_map(|(lo, hi)| box_edges(lo, hi))
         .collect();
     Ok((radius, lines))
+}
+
+/// The frame rate of the run's scene (frames per simulated second), 30 where it does not say.
+fn scene_frame_rate(dir: &Path) -> f64 {
+    std::fs::read_to_string(dir.join("scene.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.pointer("/simulation/frame_rate").and_then(|r| r.as_f64()))
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .unwrap_or(30.0)
+        .clamp(1.0, 240.0)
 }
 
 pub fn render_frames(opts: &Options) -> ExitCode {
@@ -205,6 +332,14 @@ pub fn render_frames(opts: &Options) -> ExitCode {
     if let Err(e) = std::fs::create_dir_all(&png) {
         return fail(BAD_INPUT, format!("{}: {e}", png.display()));
     }
+    let fps = scene_frame_rate(dir);
+    let mut video = match &opts.video {
+        Some(path) => match Video::open(path, (w, h), fps, files.len() as u32) {
+            Ok(v) => Some(v),
+            Err(e) => return fail(BAD_INPUT, e),
+        },
+        None => None,
+    };
     let start = Instant::now();
     let mut drawing = 0.0;
     for f in &files {
@@ -237,6 +372,21 @@ pub fn render_frames(opts: &Options) -> ExitCode {
         let out = png.join(format!("{stem}.png"));
         if let Err(e) = unisph_io::write_atomic(&out, &image.png()) {
             return fail(crate::SIM_FAILED, format!("writing {}: {e}", out.display()));
+        }
+        if let Some(v) = &mut video {
+            if let Err(e) = v.push(&image.rgb) {
+                return fail(crate::SIM_FAILED, e);
+            }
+        }
+    }
+    if let Some(v) = video {
+        match v.finish() {
+            Ok(path) => println!(
+                "video {} ({} frames at {fps} per second)",
+                path.display(),
+                files.len()
+            ),
+            Err(e) => return fail(crate::SIM_FAILED, e),
         }
     }
     println!(

@@ -1466,3 +1466,105 @@ fn render_draws_each_frame_and_refuses_what_it_cannot_draw() {
     let size = unisph(&["render", o, "--size", "10x10"]);
     assert_eq!(size.status.code(), Some(2));
 }
+
+/// The PATH's ffmpeg, if there is one.
+fn ffmpeg() -> Option<PathBuf> {
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|d| d.join("ffmpeg"))
+        .find(|p| p.is_file())
+}
+
+/// `render --video`: with ffmpeg on the PATH an MP4 of every frame at the scene's frame rate
+/// (ffmpeg itself counts its frames and reads its size); without, a note naming ffmpeg and an
+/// animated PNG of every frame instead. CI puts ffmpeg on the PATH (imageio-ffmpeg), so both are
+/// tested there; elsewhere the MP4 half runs where ffmpeg is installed.
+#[test]
+fn render_video_is_an_mp4_through_ffmpeg_or_an_animated_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    let o = out_dir.to_str().unwrap();
+    let scene = scenes().join("dam_break.json");
+    let run = unisph(&["run", scene.to_str().unwrap(), "-o", o, "--end-time", "0.1"]);
+    assert_eq!(
+        run.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+
+    let empty = dir.path().join("no-programs");
+    std::fs::create_dir_all(&empty).unwrap();
+    let video = out_dir.join("clip.mp4");
+    let r = Command::new(env!("CARGO_BIN_EXE_unisph"))
+        .args([
+            "render",
+            o,
+            "--size",
+            "160x90",
+            "--video",
+            video.to_str().unwrap(),
+        ])
+        .env("PATH", &empty)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("ffmpeg is not on the PATH") && err.contains("clip.png"),
+        "{err}"
+    );
+    let apng = std::fs::read(out_dir.join("clip.png")).unwrap();
+    // acTL: the animation control chunk, its frame count first.
+    let at = apng
+        .windows(4)
+        .position(|w| w == b"acTL")
+        .expect("an animated PNG");
+    let frames = u32::from_be_bytes(apng[at + 4..at + 8].try_into().unwrap());
+    assert_eq!(frames, 4);
+    assert_eq!(apng.windows(4).filter(|w| *w == b"fcTL").count(), 4);
+
+    let Some(ffmpeg) = ffmpeg() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must have ffmpeg on the PATH"
+        );
+        eprintln!("note: no ffmpeg on the PATH: the MP4 half of this test did not run");
+        return;
+    };
+    let r = unisph(&[
+        "render",
+        o,
+        "--size",
+        "161x91",
+        "--video",
+        video.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let probe = Command::new(ffmpeg)
+        .args([
+            "-hide_banner",
+            "-i",
+            video.to_str().unwrap(),
+            "-f",
+            "null",
+            "-",
+        ])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&probe.stderr);
+    assert!(
+        said.contains("Video: h264") && said.contains("162x92") && said.contains("30 fps"),
+        "{said}"
+    );
+    let counted = said
+        .rsplit("frame=")
+        .next()
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse::<u32>().ok());
+    assert_eq!(counted, Some(4), "{said}");
+}
