@@ -47,6 +47,74 @@ pub struct Stepping {
     /// [resume: the run's]; Ctrl-C and SIGTERM write one whatever this says.
     #[arg(long, value_name = "T")]
     pub checkpoint_every: Option<f64>,
+    /// Draw each frame as a PNG too (OUT/png/, as `unisph render` does, coloured by speed on
+    /// the range seen so far), as it is written.
+    #[arg(long)]
+    pub preview: bool,
+}
+
+/// `--preview`: the images drawn as frames are written, with one camera for the run.
+struct Preview {
+    camera: unisph_io::render::Camera,
+    lines: Vec<([f32; 3], [f32; 3])>,
+    radius: f32,
+    /// The speeds seen so far, the colour scale.
+    range: Option<(f32, f32)>,
+}
+
+/// Size of the preview images.
+const PREVIEW_SIZE: (u32, u32) = (960, 540);
+
+impl Preview {
+    fn new(world: &unisph::World, scene: &str) -> Self {
+        use unisph_io::render::{box_edges, framing_camera, points_of, to_f32};
+        let lines: Vec<_> = unisph_scene::box_containers(scene)
+            .into_iter()
+            .flat_map(|(lo, hi)| box_edges(lo, hi))
+            .collect();
+        let radius = to_f32(world.settings.particle_radius);
+        let (w, h) = PREVIEW_SIZE;
+        let camera = framing_camera(
+            &points_of(&world.particles.x),
+            radius,
+            &lines,
+            w as f32 / h as f32,
+        );
+        Self {
+            camera,
+            lines,
+            radius,
+            range: None,
+        }
+    }
+
+    fn draw(&mut self, world: &unisph::World, path: &Path) -> std::io::Result<()> {
+        use unisph_io::render::{points_of, render, world_coloring, Coloring, Decor};
+        let mut coloring = world_coloring(world, Some("velocity"), None).unwrap_or(Coloring::Plain);
+        if let Coloring::Values { min, max, .. } = &mut coloring {
+            let (lo, hi) = self
+                .range
+                .map_or((*min, *max), |(l, h)| (l.min(*min), h.max(*max)));
+            (*min, *max) = (lo, hi);
+            self.range = Some((lo, hi));
+        }
+        let caption = format!("t = {:.3} s", world.time);
+        let decor = Decor {
+            lines: &self.lines,
+            caption: Some(&caption),
+            font: unisph_io::render::system_font(),
+        };
+        let points = points_of(&world.particles.x);
+        let image = render(
+            &points,
+            self.radius,
+            &coloring,
+            &self.camera,
+            PREVIEW_SIZE,
+            &decor,
+        );
+        unisph_io::write_atomic(path, &image.png())
+    }
 }
 
 /// The checkpoint file of an output folder.
@@ -227,6 +295,7 @@ struct Writer {
     /// frame, with the bytes written so far), appended and flushed at every frame.
     bodies_pvd: Option<PvdSeries>,
     bodies_csv: Option<(std::io::BufWriter<std::fs::File>, u64)>,
+    preview: Option<Preview>,
 }
 
 /// What a checkpoint keeps of a run beside its world: enough to go on writing the same files.
@@ -311,7 +380,22 @@ impl Writer {
             pvd,
             bodies_pvd,
             bodies_csv,
+            preview: None,
         })
+    }
+
+    /// Draw each frame as it is written (`--preview`).
+    fn with_preview(
+        mut self,
+        on: bool,
+        world: &unisph::World,
+        scene: &str,
+    ) -> std::io::Result<Self> {
+        if on {
+            std::fs::create_dir_all(self.dir.join("png"))?;
+            self.preview = Some(Preview::new(world, scene));
+        }
+        Ok(self)
     }
 
     fn sub(f: Format) -> &'static str {
@@ -335,6 +419,12 @@ impl Writer {
                 index,
                 &samples,
                 self.bodies_pvd.as_mut(),
+            )?;
+        }
+        if let Some(p) = &mut self.preview {
+            p.draw(
+                world,
+                &dir.join(format!("png/{}_{index:06}.png", self.name)),
             )?;
         }
         if let Some((csv, bytes)) = &mut self.bodies_csv {
@@ -392,7 +482,7 @@ fn write_series(
 fn is_output(name: &str) -> bool {
     matches!(
         name,
-        "scene.json" | "bodies.csv" | "vtu" | "ply" | CHECKPOINT
+        "scene.json" | "bodies.csv" | "vtu" | "ply" | "png" | CHECKPOINT
     ) || name.ends_with(".pvd")
 }
 
@@ -513,7 +603,9 @@ fn run_on_pool(opts: &Options) -> ExitCode {
     if let Err(e) = prepare_output(&dir, opts.overwrite) {
         return fail(BAD_INPUT, e);
     }
-    let mut writer = match Writer::new(&dir, &built, None) {
+    let writer = Writer::new(&dir, &built, None)
+        .and_then(|w| w.with_preview(opts.stepping.preview, &built.world, &origin.scene));
+    let mut writer = match writer {
         Ok(w) => w,
         Err(e) => {
             return fail(
@@ -617,7 +709,9 @@ fn resume_on_pool(opts: &ResumeOptions) -> ExitCode {
             }
         }
     }
-    let writer = match Writer::new(dir, &built, Some(&state)) {
+    let writer = Writer::new(dir, &built, Some(&state))
+        .and_then(|w| w.with_preview(opts.stepping.preview, &built.world, &origin.scene));
+    let writer = match writer {
         Ok(w) => w,
         Err(e) => {
             return fail(

@@ -1568,3 +1568,40 @@ fn render_video_is_an_mp4_through_ffmpeg_or_an_animated_png() {
         .and_then(|n| n.parse::<u32>().ok());
     assert_eq!(counted, Some(4), "{said}");
 }
+
+/// `run --preview` draws each frame as a PNG as it is written, 960x540, one per VTU frame, and
+/// writes the same VTU frames as a run without it.
+#[test]
+fn run_preview_draws_each_frame_as_it_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scenes().join("dam_break.json");
+    let (with, without) = (dir.path().join("with"), dir.path().join("without"));
+    for (out, extra) in [(&with, Some("--preview")), (&without, None)] {
+        let mut args = vec!["run", scene.to_str().unwrap(), "-o", out.to_str().unwrap()];
+        args.extend(["--end-time", "0.1"]);
+        args.extend(extra);
+        let r = unisph(&args);
+        assert_eq!(
+            r.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+    }
+    let pngs = files_under(&with.join("png"));
+    assert_eq!(pngs.len(), 4, "{pngs:?}");
+    for p in &pngs {
+        let bytes = std::fs::read(with.join("png").join(p)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let size = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+        assert_eq!((size(16), size(20)), (960, 540), "{}", p.display());
+    }
+    for f in files_under(&without.join("vtu")) {
+        let a = std::fs::read(with.join("vtu").join(&f)).unwrap();
+        assert!(
+            a == std::fs::read(without.join("vtu").join(&f)).unwrap(),
+            "{}",
+            f.display()
+        );
+    }
+}

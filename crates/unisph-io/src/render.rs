@@ -171,6 +171,27 @@ pub fn flat_values(values: &unisph::field::FieldValues) -> (usize, Vec<f32>) {
     }
 }
 
+/// The colouring of a world's particles by `attribute` (None: one colour) on `range` or the
+/// values' own; the fields there are if the world has no such field.
+pub fn world_coloring(
+    world: &unisph::World,
+    attribute: Option<&str>,
+    range: Option<(f32, f32)>,
+) -> Result<Coloring, Vec<&'static str>> {
+    let Some(name) = attribute else {
+        return Ok(Coloring::Plain);
+    };
+    let fields = world.fields();
+    let values = fields
+        .iter()
+        .any(|f| f.name == name)
+        .then(|| world.field(name))
+        .flatten()
+        .ok_or_else(|| fields.iter().map(|f| f.name).collect::<Vec<_>>())?;
+    let (components, flat) = flat_values(&values);
+    Ok(coloring_of(name, components, &flat, range))
+}
+
 /// The camera that frames `points` (spheres of `radius`) and `lines` in an image of `aspect`.
 pub fn framing_camera(
     points: &[[f32; 3]],

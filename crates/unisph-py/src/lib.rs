@@ -761,8 +761,7 @@ impl Simulation {
         fov: Option<f32>,
     ) -> PyResult<Bound<'py, PyBytes>> {
         use unisph_io::render::{
-            box_edges, coloring_of, flat_values, framing_camera, points_of, render, to_f32,
-            Coloring, Decor,
+            box_edges, framing_camera, points_of, render, to_f32, world_coloring, Decor,
         };
         let (w, h) = size;
         if !((16..=8192).contains(&w) && (16..=8192).contains(&h)) {
@@ -776,21 +775,13 @@ impl Simulation {
             )));
         }
         let world = self.world();
-        let coloring = match attribute {
-            None => Coloring::Plain,
-            Some(name) => {
-                let known = world.fields().iter().any(|f| f.name == name);
-                let values = known.then(|| world.field(&name)).flatten().ok_or_else(|| {
-                    let known: Vec<_> = world.fields().iter().map(|f| f.name).collect();
-                    PyValueError::new_err(format!(
-                        "attribute: unknown attribute {name:?}; expected one of {}",
-                        known.join(", ")
-                    ))
-                })?;
-                let (components, flat) = flat_values(&values);
-                coloring_of(&name, components, &flat, None)
-            }
-        };
+        let coloring = world_coloring(world, attribute.as_deref(), None).map_err(|known| {
+            PyValueError::new_err(format!(
+                "attribute: unknown attribute {:?}; expected one of {}",
+                attribute.unwrap_or_default(),
+                known.join(", ")
+            ))
+        })?;
         let points = points_of(&world.particles.x);
         let radius = to_f32(world.settings.particle_radius);
         let lines: Vec<_> = unisph_scene::box_containers(&self.origin.scene)
