@@ -307,6 +307,14 @@ pub fn render_frames(opts: &Options) -> ExitCode {
     }
     let (w, h) = opts.size;
     let mut camera = Camera::framing(lo, hi, w as f32 / h as f32);
+    // The scene's camera (output.camera), then the command line's.
+    let scene_camera = std::fs::read_to_string(dir.join("scene.json"))
+        .ok()
+        .and_then(|t| unisph_scene::schema::parse(&t).ok())
+        .and_then(|s| s.output.camera);
+    if let Some(c) = scene_camera {
+        (camera.position, camera.target, camera.fov) = c.as_f32();
+    }
     if let Some(p) = opts.camera_position {
         camera.position = p;
     }

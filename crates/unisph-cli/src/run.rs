@@ -66,7 +66,8 @@ struct Preview {
 const PREVIEW_SIZE: (u32, u32) = (960, 540);
 
 impl Preview {
-    fn new(world: &unisph::World, scene: &str) -> Self {
+    fn new(built: &Built, scene: &str) -> Self {
+        let world = &built.world;
         use unisph_io::render::{box_edges, framing_camera, points_of, to_f32};
         let lines: Vec<_> = unisph_scene::box_containers(scene)
             .into_iter()
@@ -74,12 +75,15 @@ impl Preview {
             .collect();
         let radius = to_f32(world.settings.particle_radius);
         let (w, h) = PREVIEW_SIZE;
-        let camera = framing_camera(
+        let mut camera = framing_camera(
             &points_of(&world.particles.x),
             radius,
             &lines,
             w as f32 / h as f32,
         );
+        if let Some(c) = built.config.camera {
+            (camera.position, camera.target, camera.fov) = c;
+        }
         Self {
             camera,
             lines,
@@ -385,15 +389,10 @@ impl Writer {
     }
 
     /// Draw each frame as it is written (`--preview`).
-    fn with_preview(
-        mut self,
-        on: bool,
-        world: &unisph::World,
-        scene: &str,
-    ) -> std::io::Result<Self> {
+    fn with_preview(mut self, on: bool, built: &Built, scene: &str) -> std::io::Result<Self> {
         if on {
             std::fs::create_dir_all(self.dir.join("png"))?;
-            self.preview = Some(Preview::new(world, scene));
+            self.preview = Some(Preview::new(built, scene));
         }
         Ok(self)
     }
@@ -604,7 +603,7 @@ fn run_on_pool(opts: &Options) -> ExitCode {
         return fail(BAD_INPUT, e);
     }
     let writer = Writer::new(&dir, &built, None)
-        .and_then(|w| w.with_preview(opts.stepping.preview, &built.world, &origin.scene));
+        .and_then(|w| w.with_preview(opts.stepping.preview, &built, &origin.scene));
     let mut writer = match writer {
         Ok(w) => w,
         Err(e) => {
@@ -710,7 +709,7 @@ fn resume_on_pool(opts: &ResumeOptions) -> ExitCode {
         }
     }
     let writer = Writer::new(dir, &built, Some(&state))
-        .and_then(|w| w.with_preview(opts.stepping.preview, &built.world, &origin.scene));
+        .and_then(|w| w.with_preview(opts.stepping.preview, &built, &origin.scene));
     let writer = match writer {
         Ok(w) => w,
         Err(e) => {

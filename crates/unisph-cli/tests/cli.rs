@@ -1605,3 +1605,76 @@ fn run_preview_draws_each_frame_as_it_is_written() {
         );
     }
 }
+
+/// `output.camera` in the scene is the camera of `render` (the same image as the command line's
+/// camera at those values, another than the default framing), and a bad one is refused with its
+/// path.
+#[test]
+fn the_scenes_camera_is_the_images_camera_and_a_bad_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let camera = r#""camera": { "position": [3, 2, 4], "target": [0.4, 0.3, 0.5], "fov": 30 }"#;
+    let scene = VALID.replacen(
+        "\n  ]\n}",
+        &format!("\n  ],\n  \"output\": {{ {camera} }}\n}}"),
+        1,
+    );
+    let path = dir.path().join("framed.json");
+    std::fs::write(&path, &scene).unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    let r = unisph(&["run", path.to_str().unwrap(), "-o", o, "--end-time", "0.02"]);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let image = |args: &[&str]| {
+        let mut all = vec!["render", o, "--size", "200x120"];
+        all.extend(args);
+        let r = unisph(&all);
+        assert_eq!(
+            r.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        std::fs::read(out.join("png/framed_000000.png")).unwrap()
+    };
+    let from_scene = image(&[]);
+    let given = [
+        "--camera-position",
+        "3,2,4",
+        "--camera-target",
+        "0.4,0.3,0.5",
+        "--fov",
+        "30",
+    ];
+    assert!(
+        image(&given) == from_scene,
+        "the scene's camera is not the one used"
+    );
+    assert!(image(&["--camera-position", "-3,2,4"]) != from_scene);
+
+    let bad = |from: &str, to: &str| scene.replacen(from, to, 1);
+    assert_refused(
+        dir.path(),
+        &[
+            (
+                "fov",
+                bad("\"fov\": 30", "\"fov\": 0"),
+                vec!["output.camera.fov: expected a field of view between 1 and 170 degrees"],
+            ),
+            (
+                "target",
+                bad("[0.4, 0.3, 0.5]", "[3, 2, 4]"),
+                vec!["output.camera.target: expected a point other than the camera's position"],
+            ),
+            (
+                "unknown",
+                bad("\"fov\": 30", "\"zoom\": 2"),
+                vec!["output.camera", "zoom"],
+            ),
+        ],
+    );
+}

@@ -789,6 +789,9 @@ impl Simulation {
             .flat_map(|(lo, hi)| box_edges(lo, hi))
             .collect();
         let mut camera = framing_camera(&points, radius, &lines, w as f32 / h as f32);
+        if let Some(c) = self.built.config.camera {
+            (camera.position, camera.target, camera.fov) = c;
+        }
         if let Some(p) = camera_position {
             camera.position = p;
         }

@@ -183,6 +183,10 @@ pub struct Output {
     #[serde(default = "default_attributes")]
     #[schemars(with = "Vec<AttributeSchema>")]
     pub attributes: Vec<String>,
+    /// The camera of the images of `unisph render` and `run --preview` (default: one that frames
+    /// every frame and the box containers from the front right, above).
+    #[serde(default)]
+    pub camera: Option<CameraSpec>,
 }
 
 impl Default for Output {
@@ -190,7 +194,33 @@ impl Default for Output {
         Self {
             formats: default_formats(),
             attributes: default_attributes(),
+            camera: None,
         }
+    }
+}
+
+/// A perspective camera, y up.
+#[derive(Deserialize, JsonSchema, Debug, Clone, Copy, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    /// Where the camera is (m).
+    pub position: [f64; 3],
+    /// The point it looks at (m), not its position.
+    pub target: [f64; 3],
+    /// Vertical field of view (degrees), between 1 and 170.
+    #[serde(default = "default_fov")]
+    pub fov: f64,
+}
+
+fn default_fov() -> f64 {
+    35.0
+}
+
+impl CameraSpec {
+    /// Position, target and field of view as the renderer takes them.
+    pub fn as_f32(&self) -> ([f32; 3], [f32; 3], f32) {
+        let f = |p: [f64; 3]| p.map(|x| x as f32);
+        (f(self.position), f(self.target), self.fov as f32)
     }
 }
 

@@ -34,6 +34,9 @@ pub struct RunConfig {
     pub formats: Vec<Format>,
     /// Field names, as `World::field` knows them.
     pub attributes: Vec<String>,
+    /// The images' camera, if the scene sets one: position, target (m), vertical field of view
+    /// (degrees).
+    pub camera: Option<([f32; 3], [f32; 3], f32)>,
 }
 
 /// Counts and derived quantities, for `unisph check`.
@@ -368,6 +371,7 @@ pub fn build_within(
         .add_elastic_bodies(&bodies)
         .map_err(|e| SceneError::at("objects", e.to_string()))?;
     let attributes = attributes(&world, &scene.output.attributes)?;
+    let camera = camera(scene.output.camera)?;
     let summary = Summary {
         materials: materials
             .iter()
@@ -395,6 +399,7 @@ pub fn build_within(
         frame_rate: sim.frame_rate,
         formats: dedup(&scene.output.formats),
         attributes,
+        camera,
     };
     if config.formats.is_empty() {
         return Err(SceneError::at(
@@ -458,6 +463,34 @@ fn leave_out_overlaps(
         world.leave_out(&out);
     }
     Ok(left_out)
+}
+
+/// The images' camera, checked.
+#[allow(clippy::type_complexity)]
+fn camera(
+    c: Option<crate::schema::CameraSpec>,
+) -> Result<Option<([f32; 3], [f32; 3], f32)>, SceneError> {
+    let Some(c) = c else {
+        return Ok(None);
+    };
+    let position = finite3("output.camera.position", c.position)?;
+    let target = finite3("output.camera.target", c.target)?;
+    if position == target {
+        return Err(SceneError::at(
+            "output.camera.target",
+            "expected a point other than the camera's position",
+        ));
+    }
+    if !(c.fov > 1.0 && c.fov < 170.0) {
+        return Err(SceneError::at(
+            "output.camera.fov",
+            format!(
+                "expected a field of view between 1 and 170 degrees, found {}",
+                number(c.fov)
+            ),
+        ));
+    }
+    Ok(Some(c.as_f32()))
 }
 
 /// The output attributes, each a field of this world.
