@@ -338,9 +338,27 @@ pub fn render_frames(opts: &Options) -> ExitCode {
     }
     let png = dir.join("png");
     if let Err(e) = std::fs::create_dir_all(&png) {
-        return fail(BAD_INPUT, format!("{}: {e}", png.display()));
+        return fail(
+            BAD_INPUT,
+            format!("{}: cannot write the images there: {e}", png.display()),
+        );
     }
     let fps = scene_frame_rate(dir);
+    if let Some(v) = &opts.video {
+        let parent = v
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        if !parent.is_dir() || v.is_dir() {
+            return fail(
+                BAD_INPUT,
+                format!(
+                    "--video {}: expected a file in an existing folder",
+                    v.display()
+                ),
+            );
+        }
+    }
     let mut video = match &opts.video {
         Some(path) => match Video::open(path, (w, h), fps, files.len() as u32) {
             Ok(v) => Some(v),
@@ -379,7 +397,10 @@ pub fn render_frames(opts: &Options) -> ExitCode {
             .unwrap_or_default();
         let out = png.join(format!("{stem}.png"));
         if let Err(e) = unisph_io::write_atomic(&out, &image.png()) {
-            return fail(crate::SIM_FAILED, format!("writing {}: {e}", out.display()));
+            return fail(
+                BAD_INPUT,
+                format!("{}: cannot write the image: {e}", out.display()),
+            );
         }
         if let Some(v) = &mut video {
             if let Err(e) = v.push(&image.rgb) {

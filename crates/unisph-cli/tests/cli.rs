@@ -1465,6 +1465,20 @@ fn render_draws_each_frame_and_refuses_what_it_cannot_draw() {
     assert!(String::from_utf8_lossy(&none.stderr).contains("no VTU frames"));
     let size = unisph(&["render", o, "--size", "10x10"]);
     assert_eq!(size.status.code(), Some(2));
+    // Unwritable targets: a video in a folder that is not there, and a png/ that is a file.
+    let video = unisph(&["render", o, "--video", "/nonexistent/folder/clip.mp4"]);
+    let err = String::from_utf8_lossy(&video.stderr);
+    assert_eq!(video.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--video /nonexistent/folder/clip.mp4: expected a file in an existing folder"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(out_dir.join("png")).unwrap();
+    std::fs::write(out_dir.join("png"), b"not a folder").unwrap();
+    let blocked = unisph(&["render", o]);
+    let err = String::from_utf8_lossy(&blocked.stderr);
+    assert_eq!(blocked.status.code(), Some(2), "{err}");
+    assert!(err.contains("png: cannot write the images there"), "{err}");
 }
 
 /// The PATH's ffmpeg, if there is one.
