@@ -78,6 +78,24 @@ enum Command {
         #[arg(long, value_name = "FILE.mp4")]
         video: Option<PathBuf>,
     },
+    /// Reconstruct the fluid's surface of each VTU frame of a run as an OBJ mesh (OUT/surface/,
+    /// splashsurf; the parameters default to the scene's output.surface).
+    Mesh {
+        /// The run's output folder.
+        output: PathBuf,
+        /// Smoothing length of the reconstruction's kernel, in particle radii (1 to 10).
+        #[arg(long)]
+        smoothing_length: Option<f32>,
+        /// Edge of the marching-cubes cells, in particle radii (0.1 to 4).
+        #[arg(long)]
+        cube_size: Option<f32>,
+        /// The iso-surface as a fraction of the rest density (0.05 to 1.5).
+        #[arg(long)]
+        iso_surface_threshold: Option<f32>,
+        /// Worker threads [default: all cores].
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
         /// Scene file (JSON).
@@ -180,6 +198,19 @@ fn dispatch(cli: Cli) -> ExitCode {
             fov,
             threads,
             video,
+        }),
+        Command::Mesh {
+            output,
+            smoothing_length,
+            cube_size,
+            iso_surface_threshold,
+            threads,
+        } => render::mesh_frames(&render::MeshOptions {
+            output,
+            smoothing_length,
+            cube_size,
+            iso_surface_threshold,
+            threads,
         }),
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {

@@ -433,3 +433,144 @@ pub fn render_frames(opts: &Options) -> ExitCode {
     );
     ExitCode::SUCCESS
 }
+
+/// `unisph mesh OUT`: the fluid's surface of every VTU frame, as OBJ meshes in OUT/surface/.
+pub struct MeshOptions {
+    pub output: PathBuf,
+    pub smoothing_length: Option<f32>,
+    pub cube_size: Option<f32>,
+    pub iso_surface_threshold: Option<f32>,
+    pub threads: Option<usize>,
+}
+
+pub fn mesh_frames(opts: &MeshOptions) -> ExitCode {
+    if let Some(n) = opts.threads {
+        if let Err(e) = crate::run::use_threads(n) {
+            return fail(BAD_INPUT, e);
+        }
+    }
+    let dir = &opts.output;
+    let files = match frame_files(dir) {
+        Ok(f) if !f.is_empty() => f,
+        _ => {
+            return fail(
+                BAD_INPUT,
+                format!(
+                    "{}: no VTU frames in {}/vtu (mesh reads the frames of a run whose output.formats has \"vtu\")",
+                    dir.display(),
+                    dir.display()
+                ),
+            )
+        }
+    };
+    let (radius, _) = match scene_of(dir) {
+        Ok(r) => r,
+        Err(e) => return fail(BAD_INPUT, e),
+    };
+    // The scene's reconstruction and which materials are solids (materials sorted by name, as
+    // the `material` attribute numbers them).
+    let scene = std::fs::read_to_string(dir.join("scene.json"))
+        .ok()
+        .and_then(|t| unisph_scene::schema::parse(&t).ok());
+    let spec = scene.as_ref().map(|s| s.output.surface).unwrap_or_default();
+    let solid: Vec<bool> = scene
+        .as_ref()
+        .map(|s| {
+            s.materials
+                .values()
+                .map(|m| m.get("elasticity").is_some())
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut params = crate::run::surface_params([
+        spec.smoothing_length as f32,
+        spec.cube_size as f32,
+        spec.iso_surface_threshold as f32,
+    ]);
+    for (value, slot, name, lo, hi) in [
+        (
+            opts.smoothing_length,
+            &mut params.smoothing_length,
+            "--smoothing-length",
+            1.0,
+            10.0,
+        ),
+        (
+            opts.cube_size,
+            &mut params.cube_size,
+            "--cube-size",
+            0.1,
+            4.0,
+        ),
+        (
+            opts.iso_surface_threshold,
+            &mut params.iso_surface_threshold,
+            "--iso-surface-threshold",
+            0.05,
+            1.5,
+        ),
+    ] {
+        match value {
+            Some(v) if v.is_finite() && (lo..=hi).contains(&v) => *slot = v,
+            Some(v) => {
+                return fail(
+                    BAD_INPUT,
+                    format!("{name}: expected {lo} to {hi}, found {v}"),
+                )
+            }
+            None => {}
+        }
+    }
+    let out = dir.join("surface");
+    if let Err(e) = std::fs::create_dir_all(&out) {
+        return fail(
+            BAD_INPUT,
+            format!("{}: cannot write the meshes there: {e}", out.display()),
+        );
+    }
+    let start = Instant::now();
+    let mut triangles = 0;
+    for f in &files {
+        let frame = match unisph_io::read_vtu(f) {
+            Ok(frame) => frame,
+            Err(e) => return fail(BAD_INPUT, e),
+        };
+        let material = frame.array("material").map(|a| &a.values);
+        let fluid: Vec<[f32; 3]> = frame
+            .points
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| {
+                material.is_none_or(|m| !solid.get(m[i] as usize).copied().unwrap_or(false))
+            })
+            .map(|(_, &p)| p)
+            .collect();
+        let mesh = match unisph_io::surface::reconstruct(&fluid, radius, &params) {
+            Ok(m) => m,
+            Err(e) => return fail(crate::SIM_FAILED, format!("{}: {e}", f.display())),
+        };
+        triangles += mesh.triangles.len();
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let path = out.join(format!("{stem}.obj"));
+        if let Err(e) = unisph_io::surface::write_obj(&path, &mesh) {
+            return fail(
+                BAD_INPUT,
+                format!("{}: cannot write the mesh: {e}", path.display()),
+            );
+        }
+    }
+    println!(
+        "meshed {} frames to {} ({} triangles per frame on average; smoothing length {} r, cube {} r, iso {}), {:.2} s",
+        files.len(),
+        out.display(),
+        triangles / files.len(),
+        params.smoothing_length,
+        params.cube_size,
+        params.iso_surface_threshold,
+        start.elapsed().as_secs_f64()
+    );
+    ExitCode::SUCCESS
+}

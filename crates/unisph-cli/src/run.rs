@@ -300,6 +300,8 @@ struct Writer {
     bodies_pvd: Option<PvdSeries>,
     bodies_csv: Option<(std::io::BufWriter<std::fs::File>, u64)>,
     preview: Option<Preview>,
+    /// The `surface` format's reconstruction.
+    surface: unisph_io::surface::SurfaceParams,
 }
 
 /// What a checkpoint keeps of a run beside its world: enough to go on writing the same files.
@@ -385,6 +387,7 @@ impl Writer {
             bodies_pvd,
             bodies_csv,
             preview: None,
+            surface: surface_params(built.config.surface),
         })
     }
 
@@ -401,6 +404,7 @@ impl Writer {
         match f {
             Format::Vtu => "vtu",
             Format::Ply => "ply",
+            Format::Surface => "surface",
         }
     }
 
@@ -419,6 +423,21 @@ impl Writer {
                 &samples,
                 self.bodies_pvd.as_mut(),
             )?;
+        }
+        if formats.contains(&Format::Surface) {
+            let fluid: Vec<unisph::Vec3> = (0..world.particles.len())
+                .filter(|&i| !world.materials[world.particles.material[i] as usize].solid)
+                .map(|i| world.particles.x[i])
+                .collect();
+            let radius = unisph_io::render::to_f32(world.settings.particle_radius);
+            let mesh = unisph_io::surface::reconstruct(
+                &unisph_io::render::points_of(&fluid),
+                radius,
+                &self.surface,
+            )
+            .map_err(std::io::Error::other)?;
+            let path = dir.join(format!("surface/{}_{index:06}.obj", self.name));
+            unisph_io::surface::write_obj(&path, &mesh)?;
         }
         if let Some(p) = &mut self.preview {
             p.draw(
@@ -450,6 +469,15 @@ impl Writer {
     }
 }
 
+/// The scene's surface reconstruction (`output.surface`).
+pub fn surface_params(s: [f32; 3]) -> unisph_io::surface::SurfaceParams {
+    unisph_io::surface::SurfaceParams {
+        smoothing_length: s[0],
+        cube_size: s[1],
+        iso_surface_threshold: s[2],
+    }
+}
+
 /// Frame `index` of the series `stem` in every format, `<fmt>/<stem>_<index>.<fmt>`, listed in
 /// `pvd` (the VTU series).
 fn write_series(
@@ -462,6 +490,9 @@ fn write_series(
 ) -> std::io::Result<()> {
     for &f in formats {
         let ext = Writer::sub(f);
+        if f == Format::Surface {
+            continue;
+        }
         let rel = format!("{ext}/{stem}_{index:06}.{ext}");
         let path = dir.join(&rel);
         match f {
@@ -472,6 +503,8 @@ fn write_series(
                 }
             }
             Format::Ply => unisph_io::write_ply(&path, frame)?,
+            // The fluid's surface: for the particles' series only (`Writer::write`).
+            Format::Surface => {}
         }
     }
     Ok(())
@@ -481,7 +514,7 @@ fn write_series(
 fn is_output(name: &str) -> bool {
     matches!(
         name,
-        "scene.json" | "bodies.csv" | "vtu" | "ply" | "png" | CHECKPOINT
+        "scene.json" | "bodies.csv" | "vtu" | "ply" | "png" | "surface" | CHECKPOINT
     ) || name.ends_with(".pvd")
 }
 

@@ -1692,3 +1692,112 @@ fn the_scenes_camera_is_the_images_camera_and_a_bad_one_is_refused() {
         ],
     );
 }
+
+/// Parse an OBJ file's vertices and triangles (1-based), and the enclosed volume.
+fn obj_volume(path: &Path) -> (usize, usize, f64) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut v: Vec<[f64; 3]> = Vec::new();
+    let mut faces = 0;
+    let mut volume = 0.0;
+    for line in text.lines() {
+        let mut it = line.split_whitespace();
+        match it.next() {
+            Some("v") => {
+                let c: Vec<f64> = it.map(|x| x.parse().unwrap()).collect();
+                v.push([c[0], c[1], c[2]]);
+            }
+            Some("f") => {
+                let i: Vec<usize> = it.map(|x| x.parse::<usize>().unwrap() - 1).collect();
+                let (a, b, c) = (v[i[0]], v[i[1]], v[i[2]]);
+                volume += (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+                    + a[2] * (b[0] * c[1] - b[1] * c[0]))
+                    / 6.0;
+                faces += 1;
+            }
+            _ => {}
+        }
+    }
+    (v.len(), faces, volume)
+}
+
+/// A dam break meshes without error, during the run (`output.formats` with "surface") and
+/// after it (`unisph mesh`), to the same surfaces: each encloses about the water's volume.
+/// Bad reconstruction parameters are refused with their path or option.
+#[test]
+fn dam_break_frames_mesh_during_and_after_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(scenes().join("dam_break_dfsph.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert!(v["output"]["formats"]
+        .as_array()
+        .unwrap()
+        .contains(&"vtu".into()));
+    let with_surface = text.replacen(
+        "\"formats\": [\"vtu\"",
+        "\"formats\": [\"vtu\", \"surface\"",
+        1,
+    );
+    assert_ne!(with_surface, text);
+    let path = dir.path().join("meshed.json");
+    std::fs::write(&path, &with_surface).unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    let r = unisph(&["run", path.to_str().unwrap(), "-o", o, "--end-time", "0.1"]);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let during: Vec<_> = files_under(&out.join("surface"));
+    assert_eq!(during.len(), 4, "{during:?}");
+    let volumes: Vec<f64> = during
+        .iter()
+        .map(|f| obj_volume(&out.join("surface").join(f)).2)
+        .collect();
+    let m = unisph(&["mesh", o]);
+    assert_eq!(
+        m.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&m.stderr)
+    );
+    // The water block of the scene: 0.5 x 1 x 0.48 m (r = 0.02 m).
+    let water = 0.5 * 1.0 * 0.48;
+    for (f, during) in during.iter().zip(&volumes) {
+        let (verts, faces, after) = obj_volume(&out.join("surface").join(f));
+        assert!(
+            verts > 1000 && faces > 2000,
+            "{}: {verts} vertices, {faces} faces",
+            f.display()
+        );
+        assert!(
+            (after / during - 1.0).abs() < 1e-4,
+            "{}: {after} vs {during}",
+            f.display()
+        );
+        assert!(
+            (after / water - 1.0).abs() < 0.1,
+            "{}: {after} m³ of {water}",
+            f.display()
+        );
+    }
+    let bad = unisph(&["mesh", o, "--cube-size", "0"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("--cube-size: expected 0.1 to 4, found 0")
+    );
+    let refused = with_surface.replacen(
+        "\"output\": {",
+        "\"output\": { \"surface\": { \"smoothing_length\": 0.2 },",
+        1,
+    );
+    std::fs::write(&path, refused).unwrap();
+    let c = unisph(&["check", path.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&c.stderr);
+    assert_eq!(c.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("output.surface.smoothing_length: expected 1 to 10, found 0.2"),
+        "{err}"
+    );
+}

@@ -8,6 +8,7 @@ mod ply;
 mod pvd;
 mod read;
 pub mod render;
+pub mod surface;
 mod vtu;
 
 pub use bodies::{body_csv_rows, BODY_CSV_HEADER};

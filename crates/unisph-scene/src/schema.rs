@@ -187,6 +187,9 @@ pub struct Output {
     /// every frame and the box containers from the front right, above).
     #[serde(default)]
     pub camera: Option<CameraSpec>,
+    /// The reconstruction of the `surface` format and of `unisph mesh`.
+    #[serde(default)]
+    pub surface: SurfaceSpec,
 }
 
 impl Default for Output {
@@ -195,6 +198,7 @@ impl Default for Output {
             formats: default_formats(),
             attributes: default_attributes(),
             camera: None,
+            surface: SurfaceSpec::default(),
         }
     }
 }
@@ -238,6 +242,45 @@ fn default_attributes() -> Vec<String> {
 pub enum Format {
     Vtu,
     Ply,
+    /// The fluid's surface as a triangle mesh per frame (OBJ, `surface/`), by splashsurf with
+    /// `output.surface`.
+    Surface,
+}
+
+/// Surface reconstruction (splashsurf): lengths in multiples of the particle radius r.
+#[derive(Deserialize, JsonSchema, Debug, Clone, Copy, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceSpec {
+    /// Smoothing length of the reconstruction's kernel (× r, 1 to 10); its support is twice
+    /// it, so 2 is the solver's support of 4r.
+    #[serde(default = "default_smoothing_length")]
+    pub smoothing_length: f64,
+    /// Edge of the marching-cubes cells (× r, 0.1 to 4).
+    #[serde(default = "default_cube_size")]
+    pub cube_size: f64,
+    /// The iso-surface as a fraction of the rest density (0.05 to 1.5).
+    #[serde(default = "default_iso")]
+    pub iso_surface_threshold: f64,
+}
+
+impl Default for SurfaceSpec {
+    fn default() -> Self {
+        Self {
+            smoothing_length: default_smoothing_length(),
+            cube_size: default_cube_size(),
+            iso_surface_threshold: default_iso(),
+        }
+    }
+}
+
+fn default_smoothing_length() -> f64 {
+    2.0
+}
+fn default_cube_size() -> f64 {
+    0.5
+}
+fn default_iso() -> f64 {
+    0.6
 }
 
 /// Declares an enum picked by a tag field, with its schema and a path-keeping parser.

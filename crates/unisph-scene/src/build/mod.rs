@@ -37,6 +37,8 @@ pub struct RunConfig {
     /// The images' camera, if the scene sets one: position, target (m), vertical field of view
     /// (degrees).
     pub camera: Option<([f32; 3], [f32; 3], f32)>,
+    /// Surface reconstruction: smoothing length and cube size (× r), iso-surface threshold.
+    pub surface: [f32; 3],
 }
 
 /// Counts and derived quantities, for `unisph check`.
@@ -372,6 +374,7 @@ pub fn build_within(
         .map_err(|e| SceneError::at("objects", e.to_string()))?;
     let attributes = attributes(&world, &scene.output.attributes)?;
     let camera = camera(scene.output.camera)?;
+    let surface = surface(&scene.output.surface)?;
     let summary = Summary {
         materials: materials
             .iter()
@@ -400,6 +403,7 @@ pub fn build_within(
         formats: dedup(&scene.output.formats),
         attributes,
         camera,
+        surface,
     };
     if config.formats.is_empty() {
         return Err(SceneError::at(
@@ -463,6 +467,25 @@ fn leave_out_overlaps(
         world.leave_out(&out);
     }
     Ok(left_out)
+}
+
+/// The surface reconstruction's parameters, checked.
+fn surface(s: &crate::schema::SurfaceSpec) -> Result<[f32; 3], SceneError> {
+    let check = |key: &str, v: f64, lo: f64, hi: f64| {
+        if v.is_finite() && (lo..=hi).contains(&v) {
+            Ok(v as f32)
+        } else {
+            Err(SceneError::at(
+                format!("output.surface.{key}"),
+                format!("expected {lo} to {hi}, found {}", number(v)),
+            ))
+        }
+    };
+    Ok([
+        check("smoothing_length", s.smoothing_length, 1.0, 10.0)?,
+        check("cube_size", s.cube_size, 0.1, 4.0)?,
+        check("iso_surface_threshold", s.iso_surface_threshold, 0.05, 1.5)?,
+    ])
 }
 
 /// The images' camera, checked.
