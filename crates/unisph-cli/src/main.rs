@@ -77,6 +77,10 @@ enum Command {
         /// without ffmpeg on the PATH, an animated PNG beside it instead.
         #[arg(long, value_name = "FILE.mp4")]
         video: Option<PathBuf>,
+        /// Draw the particles even where the run has the fluid's surface (OUT/surface/), which
+        /// is drawn instead otherwise.
+        #[arg(long)]
+        particles: bool,
     },
     /// Reconstruct the fluid's surface of each VTU frame of a run as an OBJ mesh (OUT/surface/,
     /// splashsurf; the parameters default to the scene's output.surface).
@@ -189,6 +193,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             fov,
             threads,
             video,
+            particles,
         } => render::render_frames(&render::Options {
             output,
             attribute,
@@ -198,6 +203,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             fov,
             threads,
             video,
+            particles,
         }),
         Command::Mesh {
             output,

@@ -19,6 +19,8 @@ pub struct Options {
     pub threads: Option<usize>,
     /// Encode the frames into this video too.
     pub video: Option<PathBuf>,
+    /// Particles even where the fluid's surface mesh is there.
+    pub particles: bool,
 }
 
 /// Where the frames of `--video` go: ffmpeg's input, or an animated PNG written here.
@@ -217,6 +219,61 @@ fn scene_frame_rate(dir: &Path) -> f64 {
         .clamp(1.0, 240.0)
 }
 
+/// Per particle of `frame`: whether it is of a fluid material (not an elastic solid), by the
+/// scene's materials (sorted by name, as the `material` attribute numbers them); all fluid
+/// without that attribute.
+fn fluid_mask(frame: &unisph_io::FrameData, solid: &[bool]) -> Vec<bool> {
+    match frame.array("material") {
+        None => vec![true; frame.points.len()],
+        Some(m) => m
+            .values
+            .iter()
+            .map(|&k| !solid.get(k as usize).copied().unwrap_or(false))
+            .collect(),
+    }
+}
+
+/// Which of the scene's materials are solids, in the order of the `material` attribute.
+fn solid_materials(scene: Option<&unisph_scene::Scene>) -> Vec<bool> {
+    scene
+        .map(|s| {
+            s.materials
+                .values()
+                .map(|m| m.get("elasticity").is_some())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// `values` of the particles with `keep`.
+fn pick<T>(values: Vec<T>, keep: &[bool]) -> Vec<T> {
+    values
+        .into_iter()
+        .zip(keep)
+        .filter(|(_, &k)| k)
+        .map(|(x, _)| x)
+        .collect()
+}
+
+/// `coloring` of the particles with `keep`.
+fn kept(coloring: Coloring, keep: &[bool]) -> Coloring {
+    match coloring {
+        Coloring::Values {
+            values,
+            min,
+            max,
+            label,
+        } => Coloring::Values {
+            values: pick(values, keep),
+            min,
+            max,
+            label,
+        },
+        Coloring::Categories(c) => Coloring::Categories(pick(c, keep)),
+        Coloring::Plain => Coloring::Plain,
+    }
+}
+
 pub fn render_frames(opts: &Options) -> ExitCode {
     if let Some(n) = opts.threads {
         if let Err(e) = crate::run::use_threads(n) {
@@ -241,6 +298,10 @@ pub fn render_frames(opts: &Options) -> ExitCode {
         Ok(r) => r,
         Err(e) => return fail(BAD_INPUT, e),
     };
+    let scene = std::fs::read_to_string(dir.join("scene.json"))
+        .ok()
+        .and_then(|t| unisph_scene::schema::parse(&t).ok());
+    let solid = solid_materials(scene.as_ref());
     let read = |f: &Path| unisph_io::read_vtu(f).map_err(|e| fail(BAD_INPUT, e));
     // First pass: the bounds of every frame (one camera for the whole series) and the
     // attribute's range (one colour scale).
@@ -383,13 +444,42 @@ pub fn render_frames(opts: &Options) -> ExitCode {
             None => Coloring::Plain,
         };
         let caption = format!("t = {:.3} s", frame.time);
+        // The fluid's surface, where a mesh of this frame is there and not --particles.
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let obj = dir.join("surface").join(format!("{stem}.obj"));
+        let mesh = if opts.particles || !obj.is_file() {
+            None
+        } else {
+            match unisph_io::surface::read_obj(&obj) {
+                Ok(m) => Some(m),
+                Err(e) => return fail(BAD_INPUT, e),
+            }
+        };
         let t = Instant::now();
         let decor = Decor {
             lines: &walls,
             caption: Some(&caption),
             font,
+            mesh: mesh.as_ref(),
         };
-        let image = render(&frame.points, radius, &coloring, &camera, (w, h), &decor);
+        // Under a surface, the fluid's particles would show through it: only the solids'.
+        let (points, coloring) = match &mesh {
+            None => (frame.points.clone(), coloring),
+            Some(_) => {
+                let solid: Vec<bool> = fluid_mask(&frame, &solid).iter().map(|f| !f).collect();
+                let points = pick(frame.points.clone(), &solid);
+                // No particle left to colour: no colour bar either.
+                let coloring = match points.is_empty() {
+                    true => Coloring::Plain,
+                    false => kept(coloring, &solid),
+                };
+                (points, coloring)
+            }
+        };
+        let image = render(&points, radius, &coloring, &camera, (w, h), &decor);
         drawing += t.elapsed().as_secs_f64();
         let stem = f
             .file_stem()
@@ -473,15 +563,7 @@ pub fn mesh_frames(opts: &MeshOptions) -> ExitCode {
         .ok()
         .and_then(|t| unisph_scene::schema::parse(&t).ok());
     let spec = scene.as_ref().map(|s| s.output.surface).unwrap_or_default();
-    let solid: Vec<bool> = scene
-        .as_ref()
-        .map(|s| {
-            s.materials
-                .values()
-                .map(|m| m.get("elasticity").is_some())
-                .collect()
-        })
-        .unwrap_or_default();
+    let solid = solid_materials(scene.as_ref());
     let mut params = crate::run::surface_params([
         spec.smoothing_length as f32,
         spec.cube_size as f32,
@@ -535,15 +617,12 @@ pub fn mesh_frames(opts: &MeshOptions) -> ExitCode {
             Ok(frame) => frame,
             Err(e) => return fail(BAD_INPUT, e),
         };
-        let material = frame.array("material").map(|a| &a.values);
         let fluid: Vec<[f32; 3]> = frame
             .points
             .iter()
-            .enumerate()
-            .filter(|&(i, _)| {
-                material.is_none_or(|m| !solid.get(m[i] as usize).copied().unwrap_or(false))
-            })
-            .map(|(_, &p)| p)
+            .zip(fluid_mask(&frame, &solid))
+            .filter(|(_, f)| *f)
+            .map(|(p, _)| *p)
             .collect();
         let mesh = match unisph_io::surface::reconstruct(&fluid, radius, &params) {
             Ok(m) => m,

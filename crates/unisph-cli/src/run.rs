@@ -107,6 +107,7 @@ impl Preview {
             lines: &self.lines,
             caption: Some(&caption),
             font: unisph_io::render::system_font(),
+            mesh: None,
         };
         let points = points_of(&world.particles.x);
         let image = render(

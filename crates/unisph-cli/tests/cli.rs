@@ -1782,6 +1782,22 @@ fn dam_break_frames_mesh_during_and_after_the_run() {
             f.display()
         );
     }
+    // render draws the surface where there is one, the particles with --particles.
+    let frame = out.join("png/meshed_000003.png");
+    let draw = |extra: &[&str]| {
+        let mut args = vec!["render", o, "--size", "160x90", "--attribute", "pressure"];
+        args.extend(extra);
+        let r = unisph(&args);
+        assert_eq!(
+            r.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        std::fs::read(&frame).unwrap()
+    };
+    let (surface, particles) = (draw(&[]), draw(&["--particles"]));
+    assert!(surface != particles, "the surface is not drawn");
     let bad = unisph(&["mesh", o, "--cube-size", "0"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(

@@ -373,7 +373,12 @@ pub struct Decor<'a> {
     pub caption: Option<&'a str>,
     /// A TrueType font for the caption and the colour bar's labels (no text without one).
     pub font: Option<&'a [u8]>,
+    /// A triangle mesh drawn with the particles, in [`SURFACE`] (the fluid's surface).
+    pub mesh: Option<&'a crate::surface::Mesh>,
 }
+
+/// The colour of surface meshes.
+pub const SURFACE: [u8; 3] = [70, 140, 215];
 
 /// Draw a segment from `a` to `b` (m), clipped in front of the camera.
 fn line(image: &mut Image, camera: &Camera, a: [f32; 3], b: [f32; 3]) {
@@ -444,6 +449,60 @@ pub fn render(
         })
         .collect();
     let bands = height.div_ceil(BAND) as usize;
+    // The mesh's triangles on the screen: vertices (x, y, depth) and shade, binned like the
+    // discs.
+    let tris: Vec<Option<([[f32; 3]; 3], f32)>> = match decor.mesh {
+        None => Vec::new(),
+        Some(mesh) => {
+            let verts: Vec<Option<[f32; 3]>> = mesh
+                .vertices
+                .par_iter()
+                .map(|&p| {
+                    let d = sub(p, camera.position);
+                    let z = dot(d, f);
+                    (z > 1e-6).then(|| {
+                        [
+                            0.5 * width as f32 + focal * dot(d, r) / z,
+                            0.5 * height as f32 - focal * dot(d, u) / z,
+                            z,
+                        ]
+                    })
+                })
+                .collect();
+            let light_world = normalize([
+                -0.45 * r[0] + 0.6 * u[0] - 0.65 * f[0],
+                -0.45 * r[1] + 0.6 * u[1] - 0.65 * f[1],
+                -0.45 * r[2] + 0.6 * u[2] - 0.65 * f[2],
+            ]);
+            mesh.triangles
+                .par_iter()
+                .map(|t| {
+                    let v = t.map(|i| verts.get(i as usize).copied().flatten());
+                    let [Some(a), Some(b), Some(c)] = v else {
+                        return None;
+                    };
+                    let w = t.map(|i| mesh.vertices[i as usize]);
+                    let n = normalize(cross(sub(w[1], w[0]), sub(w[2], w[0])));
+                    Some(([a, b, c], 0.3 + 0.7 * dot(n, light_world).abs()))
+                })
+                .collect()
+        }
+    };
+    let mut tri_members: Vec<Vec<u32>> = vec![Vec::new(); bands];
+    for (i, t) in tris.iter().enumerate() {
+        if let Some((v, _)) = t {
+            let lo = v.iter().map(|p| p[1]).fold(f32::INFINITY, f32::min);
+            let hi = v.iter().map(|p| p[1]).fold(f32::NEG_INFINITY, f32::max);
+            if hi < 0.0 || lo >= height as f32 {
+                continue;
+            }
+            let y0 = lo.floor().max(0.0) as u32 / BAND;
+            let y1 = (hi.ceil().min(height as f32 - 1.0).max(0.0) as u32) / BAND;
+            for b in y0..=y1.min(bands as u32 - 1) {
+                tri_members[b as usize].push(i as u32);
+            }
+        }
+    }
     let mut members: Vec<Vec<u32>> = vec![Vec::new(); bands];
     for (i, d) in discs.iter().enumerate() {
         if let Some((_, sy, rp, _)) = *d {
@@ -475,12 +534,71 @@ pub fn render(
     image
         .rgb
         .par_chunks_mut(row_bytes * BAND as usize)
-        .zip(members.par_iter())
+        .zip(members.par_iter().zip(tri_members.par_iter()))
         .enumerate()
-        .for_each(|(b, (rows, band))| {
+        .for_each(|(b, (rows, (band, band_tris)))| {
             let y_start = b as u32 * BAND;
             let band_rows = (rows.len() / row_bytes) as u32;
             let mut depth = vec![f32::INFINITY; (width * band_rows) as usize];
+            let surface = SURFACE.map(|v| v as f32 / 255.0);
+            for &t in band_tris {
+                let Some(([a, b, c], shade)) = tris[t as usize] else {
+                    continue;
+                };
+                // Edge functions over the pixel centres; depth interpolated as 1/z.
+                let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+                if area.abs() < 1e-12 {
+                    continue;
+                }
+                let xs = [a[0], b[0], c[0]];
+                let ys = [a[1], b[1], c[1]];
+                let x0 = xs
+                    .iter()
+                    .fold(f32::INFINITY, |m, &x| m.min(x))
+                    .floor()
+                    .max(0.0) as u32;
+                let x1 = (xs
+                    .iter()
+                    .fold(f32::NEG_INFINITY, |m, &x| m.max(x))
+                    .ceil()
+                    .max(0.0) as u32)
+                    .min(width - 1);
+                let y0 = (ys
+                    .iter()
+                    .fold(f32::INFINITY, |m, &y| m.min(y))
+                    .floor()
+                    .max(y_start as f32) as u32)
+                    .max(y_start);
+                let y1 = (ys
+                    .iter()
+                    .fold(f32::NEG_INFINITY, |m, &y| m.max(y))
+                    .ceil()
+                    .max(0.0) as u32)
+                    .min(y_start + band_rows - 1);
+                let color = surface.map(|v| (v * shade).clamp(0.0, 1.0) * 255.0);
+                for y in y0..=y1 {
+                    let py = y as f32 + 0.5;
+                    for x in x0..=x1 {
+                        let px = x as f32 + 0.5;
+                        let w0 = ((b[0] - px) * (c[1] - py) - (b[1] - py) * (c[0] - px)) / area;
+                        let w1 = ((c[0] - px) * (a[1] - py) - (c[1] - py) * (a[0] - px)) / area;
+                        let w2 = 1.0 - w0 - w1;
+                        if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                            continue;
+                        }
+                        let zs = 1.0 / (w0 / a[2] + w1 / b[2] + w2 / c[2]);
+                        let k = ((y - y_start) * width + x) as usize;
+                        if zs >= depth[k] {
+                            continue;
+                        }
+                        depth[k] = zs;
+                        let o = 3 * k;
+                        for ch in 0..3 {
+                            rows[o + ch] = color[ch].round() as u8;
+                        }
+                    }
+                }
+            }
             for &i in band {
                 let Some((sx, sy, rp, z)) = discs[i as usize] else {
                     continue;
@@ -733,6 +851,46 @@ mod tests {
             "{n} px vs {area}"
         );
         assert!((cx - 0.5 * SIZE.0 as f32).abs() < 2.0 && (cy - 0.5 * SIZE.1 as f32).abs() < 2.0);
+    }
+
+    #[test]
+    fn a_mesh_covers_its_projection_and_occludes_in_depth_order() {
+        let cam = camera();
+        // A square of two triangles facing the camera at z = 0.
+        let square = crate::surface::Mesh {
+            vertices: vec![
+                [-1.0, -0.5, 0.0],
+                [1.0, -0.5, 0.0],
+                [1.0, 0.5, 0.0],
+                [-1.0, 0.5, 0.0],
+            ],
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+        };
+        let decor = Decor {
+            mesh: Some(&square),
+            ..Decor::default()
+        };
+        let image = render(&[], 0.1, &Coloring::Plain, &cam, SIZE, &decor);
+        let (n, cx, cy) = covered(&image, |p| p != BACKGROUND);
+        let (x0, y0, _) = cam.project([-1.0, 0.5, 0.0], SIZE.0, SIZE.1).unwrap();
+        let (x1, y1, _) = cam.project([1.0, -0.5, 0.0], SIZE.0, SIZE.1).unwrap();
+        let area = (x1 - x0) * (y1 - y0);
+        assert!((n as f32 - area).abs() < 0.02 * area, "{n} px vs {area}");
+        assert!((cx - 0.5 * SIZE.0 as f32).abs() < 1.0 && (cy - 0.5 * SIZE.1 as f32).abs() < 1.0);
+        // A sphere in front of the square shows at its centre; one behind it does not.
+        for (z, in_front) in [(0.5, true), (-0.5, false)] {
+            let image = render(
+                &[[0.0, 0.0, z]],
+                0.2,
+                &Coloring::Categories(vec![1]),
+                &cam,
+                SIZE,
+                &decor,
+            );
+            let p = image.pixel(SIZE.0 / 2, SIZE.1 / 2);
+            let orange = p[0] > p[2];
+            assert_eq!(orange, in_front, "sphere at z = {z}: {p:?}");
+        }
     }
 
     #[test]

@@ -105,6 +105,46 @@ impl Mesh {
     }
 }
 
+/// Read an OBJ file of triangles (`v` and `f` lines, as [`write_obj`] writes them; `f` entries
+/// may carry `/texture/normal` indices, which are ignored).
+pub fn read_obj(path: &Path) -> std::io::Result<Mesh> {
+    let bad = |line: usize, what: &str| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{}: line {line}: {what}", path.display()),
+        )
+    };
+    let text = std::fs::read_to_string(path)?;
+    let mut mesh = Mesh::default();
+    for (k, line) in text.lines().enumerate() {
+        let mut it = line.split_whitespace();
+        match it.next() {
+            Some("v") => {
+                let c: Vec<f32> = it.filter_map(|x| x.parse().ok()).collect();
+                if c.len() < 3 {
+                    return Err(bad(k + 1, "a vertex without three numbers"));
+                }
+                mesh.vertices.push([c[0], c[1], c[2]]);
+            }
+            Some("f") => {
+                let idx: Vec<u32> = it
+                    .filter_map(|x| x.split('/').next()?.parse::<u32>().ok())
+                    .collect();
+                let n = mesh.vertices.len() as u32;
+                if idx.len() != 3 || idx.iter().any(|&i| i == 0 || i > n) {
+                    return Err(bad(
+                        k + 1,
+                        "a face that is not a triangle of earlier vertices",
+                    ));
+                }
+                mesh.triangles.push([idx[0] - 1, idx[1] - 1, idx[2] - 1]);
+            }
+            _ => {}
+        }
+    }
+    Ok(mesh)
+}
+
 /// Write `mesh` as an OBJ file, atomically.
 pub fn write_obj(path: &Path, mesh: &Mesh) -> std::io::Result<()> {
     crate::write_atomic(path, mesh.obj().as_bytes())

@@ -806,6 +806,7 @@ impl Simulation {
             lines: &lines,
             caption: Some(&caption),
             font: unisph_io::render::system_font(),
+            mesh: None,
         };
         let png = Self::detached(py, &self.pool, || {
             render(&points, radius, &coloring, &camera, (w, h), &decor).png()
