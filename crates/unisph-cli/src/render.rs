@@ -610,6 +610,13 @@ pub fn mesh_frames(opts: &MeshOptions) -> ExitCode {
             format!("{}: cannot write the meshes there: {e}", out.display()),
         );
     }
+    // The series' name: the frames' stem less its frame number.
+    let series = files[0]
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .and_then(|s| s.rsplit_once('_').map(|(n, _)| n.to_owned()))
+        .unwrap_or_else(|| "scene".into());
+    let mut pvd = unisph_io::PvdSeries::new(&dir.join(format!("{series}_surface.pvd")));
     let start = Instant::now();
     let mut triangles = 0;
     for f in &files {
@@ -633,11 +640,10 @@ pub fn mesh_frames(opts: &MeshOptions) -> ExitCode {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let path = out.join(format!("{stem}.obj"));
-        if let Err(e) = unisph_io::surface::write_obj(&path, &mesh) {
+        if let Err(e) = unisph_io::surface::write_frame(dir, &stem, &mesh, frame.time, &mut pvd) {
             return fail(
                 BAD_INPUT,
-                format!("{}: cannot write the mesh: {e}", path.display()),
+                format!("{}: cannot write the mesh: {e}", out.display()),
             );
         }
     }

@@ -301,8 +301,9 @@ struct Writer {
     bodies_pvd: Option<PvdSeries>,
     bodies_csv: Option<(std::io::BufWriter<std::fs::File>, u64)>,
     preview: Option<Preview>,
-    /// The `surface` format's reconstruction.
+    /// The `surface` format's reconstruction, and its series.
     surface: unisph_io::surface::SurfaceParams,
+    surface_pvd: Option<PvdSeries>,
 }
 
 /// What a checkpoint keeps of a run beside its world: enough to go on writing the same files.
@@ -316,6 +317,8 @@ struct RunState {
     checkpoint_every: Option<u64>,
     pvd: Vec<(u64, String)>,
     bodies_pvd: Vec<(u64, String)>,
+    #[serde(default)]
+    surface_pvd: Vec<(u64, String)>,
     bodies_csv_bytes: u64,
 }
 
@@ -353,6 +356,10 @@ impl Writer {
         let pvd = vtu
             .then(|| series(name.clone(), state.map(|s| &s.pvd)))
             .transpose()?;
+        let surface_pvd = formats
+            .contains(&Format::Surface)
+            .then(|| series(format!("{name}_surface"), state.map(|s| &s.surface_pvd)))
+            .transpose()?;
         let has_bodies = built.summary.rigid_bodies > 0;
         let bodies_pvd = (has_bodies && vtu)
             .then(|| series(format!("{name}_bodies"), state.map(|s| &s.bodies_pvd)))
@@ -389,6 +396,7 @@ impl Writer {
             bodies_csv,
             preview: None,
             surface: surface_params(built.config.surface),
+            surface_pvd,
         })
     }
 
@@ -437,8 +445,10 @@ impl Writer {
                 &self.surface,
             )
             .map_err(std::io::Error::other)?;
-            let path = dir.join(format!("surface/{}_{index:06}.obj", self.name));
-            unisph_io::surface::write_obj(&path, &mesh)?;
+            let stem = format!("{}_{index:06}", self.name);
+            if let Some(pvd) = &mut self.surface_pvd {
+                unisph_io::surface::write_frame(dir, &stem, &mesh, world.time, pvd)?;
+            }
         }
         if let Some(p) = &mut self.preview {
             p.draw(
@@ -465,6 +475,7 @@ impl Writer {
             checkpoint_every: checkpoint_every.map(f64::to_bits),
             pvd: entries(&self.pvd),
             bodies_pvd: entries(&self.bodies_pvd),
+            surface_pvd: entries(&self.surface_pvd),
             bodies_csv_bytes: self.bodies_csv.as_ref().map_or(0, |c| c.1),
         }
     }

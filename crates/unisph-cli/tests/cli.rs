@@ -1749,8 +1749,32 @@ fn dam_break_frames_mesh_during_and_after_the_run() {
         "{}",
         String::from_utf8_lossy(&r.stderr)
     );
-    let during: Vec<_> = files_under(&out.join("surface"));
+    let during: Vec<_> = files_under(&out.join("surface"))
+        .into_iter()
+        .filter(|f| f.extension().is_some_and(|e| e == "obj"))
+        .collect();
     assert_eq!(during.len(), 4, "{during:?}");
+    // ParaView's series of the surfaces: VTU triangle cells as many as the OBJ's faces, read
+    // by vtkio.
+    let pvd = std::fs::read_to_string(out.join("meshed_surface.pvd")).unwrap();
+    assert_eq!(pvd.matches("<DataSet ").count(), 4, "{pvd}");
+    let vtk = vtkio::Vtk::import(out.join("surface/meshed_000002.vtu")).unwrap();
+    let vtkio::model::DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+        panic!("not an unstructured grid")
+    };
+    let piece = pieces
+        .into_iter()
+        .next()
+        .unwrap()
+        .into_loaded_piece_data(None)
+        .unwrap();
+    let (_, faces, _) = obj_volume(&out.join("surface/meshed_000002.obj"));
+    assert_eq!(piece.cells.types.len(), faces);
+    assert!(piece
+        .cells
+        .types
+        .iter()
+        .all(|t| *t == vtkio::model::CellType::Triangle));
     let volumes: Vec<f64> = during
         .iter()
         .map(|f| obj_volume(&out.join("surface").join(f)).2)

@@ -145,6 +145,22 @@ pub fn read_obj(path: &Path) -> std::io::Result<Mesh> {
     Ok(mesh)
 }
 
+/// Write the surface of one frame in an output folder `dir`: `surface/<stem>.obj` and
+/// `surface/<stem>.vtu` (triangle cells, for ParaView), the VTU listed at `time` in `pvd` (the
+/// series `<name>_surface.pvd`).
+pub fn write_frame(
+    dir: &Path,
+    stem: &str,
+    mesh: &Mesh,
+    time: f64,
+    pvd: &mut crate::PvdSeries,
+) -> std::io::Result<()> {
+    write_obj(&dir.join(format!("surface/{stem}.obj")), mesh)?;
+    let rel = format!("surface/{stem}.vtu");
+    crate::write_atomic(&dir.join(&rel), &crate::encode_mesh_vtu(mesh, time))?;
+    pvd.push(time, &rel)
+}
+
 /// Write `mesh` as an OBJ file, atomically.
 pub fn write_obj(path: &Path, mesh: &Mesh) -> std::io::Result<()> {
     crate::write_atomic(path, mesh.obj().as_bytes())

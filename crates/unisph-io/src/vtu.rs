@@ -67,6 +67,45 @@ pub fn encode_vtu(frame: &Frame) -> Vec<u8> {
     xml.into_bytes()
 }
 
+/// Encode a triangle mesh at `time` as VTU bytes (triangle cells), for ParaView.
+pub fn encode_mesh_vtu(mesh: &crate::surface::Mesh, time: f64) -> Vec<u8> {
+    let (n, m) = (mesh.vertices.len(), mesh.triangles.len());
+    let mut xml = String::new();
+    let array = |xml: &mut String, ty: &str, name: &str, comps: usize, data: Vec<u8>| {
+        let mut block = (data.len() as u64).to_le_bytes().to_vec();
+        block.extend_from_slice(&data);
+        let _ = writeln!(
+            xml,
+            "        <DataArray type=\"{ty}\" Name=\"{name}\" NumberOfComponents=\"{comps}\" format=\"binary\">{}</DataArray>",
+            base64(&block)
+        );
+    };
+    let _ = write!(
+        xml,
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{time}</DataArray>\n    </FieldData>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{m}\">\n      <Points>\n"
+    );
+    let points: Vec<u8> = mesh
+        .vertices
+        .iter()
+        .flatten()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    array(&mut xml, "Float32", "Points", 3, points);
+    xml += "      </Points>\n      <Cells>\n";
+    let conn: Vec<u8> = mesh
+        .triangles
+        .iter()
+        .flatten()
+        .flat_map(|&i| (i as i64).to_le_bytes())
+        .collect();
+    array(&mut xml, "Int64", "connectivity", 1, conn);
+    let offsets: Vec<u8> = (1..=m).flat_map(|k| (3 * k as i64).to_le_bytes()).collect();
+    array(&mut xml, "Int64", "offsets", 1, offsets);
+    array(&mut xml, "UInt8", "types", 1, vec![5u8; m]);
+    xml += "      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n";
+    xml.into_bytes()
+}
+
 /// Write a frame as a binary VTU file, atomically.
 pub fn write_vtu(path: &Path, frame: &Frame) -> std::io::Result<()> {
     write_atomic(path, &encode_vtu(frame))
