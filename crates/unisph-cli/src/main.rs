@@ -7,6 +7,7 @@ mod render;
 mod run;
 mod signals;
 mod validate;
+mod view;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -99,6 +100,15 @@ enum Command {
         /// Worker threads [default: all cores].
         #[arg(long)]
         threads: Option<usize>,
+    },
+    /// Write OUT/view.html: a page that plays the run's frames in the browser with WebGL
+    /// (orbit camera, timeline, colour by attribute, point size), with the frames in it.
+    View {
+        /// The run's output folder.
+        output: PathBuf,
+        /// Put every k-th frame in the page only (a smaller page for a long run).
+        #[arg(long, default_value_t = 1)]
+        every: usize,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
@@ -218,6 +228,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             iso_surface_threshold,
             threads,
         }),
+        Command::View { output, every } => view::view(&view::Options { output, every }),
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {
             print!("validation cases:\n{}", validate::list());

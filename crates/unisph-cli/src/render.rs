@@ -171,7 +171,7 @@ pub fn parse_point(text: &str) -> Result<[f32; 3], String> {
 }
 
 /// The VTU frames of a run's folder, in frame order (the rigid bodies' series left out).
-fn frame_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+pub fn frame_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir.join("vtu"))?
         .filter_map(|e| e.ok())
         .map(|e| e.path())

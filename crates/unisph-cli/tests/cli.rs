@@ -1841,3 +1841,111 @@ fn dam_break_frames_mesh_during_and_after_the_run() {
         "{err}"
     );
 }
+
+/// A headless Chromium on the PATH, if there is one.
+fn chromium() -> Option<PathBuf> {
+    let paths = std::env::var_os("PATH")?;
+    ["chromium", "chromium-browser", "google-chrome"]
+        .iter()
+        .flat_map(|name| std::env::split_paths(&paths).map(move |d| d.join(name)))
+        .find(|p| p.is_file())
+}
+
+/// `unisph view` writes a page that a real headless Chromium opens from the file (no server):
+/// stepping through three frames, the page's own draw call draws as many points as each frame
+/// has particles, its canvas is covered where the fluid is, and a screenshot is not blank.
+/// Skipped with a note where no Chromium is installed, but not in CI (`.ci/run` installs it).
+#[test]
+fn the_viewer_plays_the_frames_in_a_real_browser() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    let scene = scenes().join("dam_break.json");
+    let r = unisph(&["run", scene.to_str().unwrap(), "-o", o, "--end-time", "0.1"]);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let v = unisph(&["view", o]);
+    assert_eq!(
+        v.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&v.stderr)
+    );
+    let page = out.join("view.html");
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert!(
+        !html.contains("http://") && !html.contains("https://"),
+        "the page fetches nothing"
+    );
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert_eq!(
+        unisph(&["view", empty.to_str().unwrap()]).status.code(),
+        Some(2)
+    );
+
+    let Some(browser) = chromium() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must have chromium on the PATH"
+        );
+        eprintln!("note: no chromium on the PATH: the browser half of this test did not run");
+        return;
+    };
+    let url = format!("file://{}?steps=0,2,3", page.display());
+    let flags = [
+        "--headless",
+        "--no-sandbox",
+        "--enable-unsafe-swiftshader",
+        "--use-angle=swiftshader",
+        "--window-size=800,600",
+    ];
+    let dom = Command::new(&browser)
+        .args(flags)
+        .args(["--dump-dom", &url])
+        .output()
+        .unwrap();
+    let dom = String::from_utf8_lossy(&dom.stdout);
+    let status = dom
+        .split("<pre id=\"status\">")
+        .nth(1)
+        .and_then(|s| s.split("</pre>").next())
+        .unwrap_or_else(|| panic!("no status in the page: {dom}"));
+    let report: serde_json::Value = serde_json::from_str(status).unwrap();
+    let n = 12 * 25 * 12; // the dam break's fluid block at d = 0.04 m
+    assert_eq!(report["frames"], 4, "{report}");
+    let steps = report["report"].as_array().unwrap();
+    assert_eq!(steps.len(), 3);
+    for (s, frame) in steps.iter().zip([0, 2, 3]) {
+        assert_eq!(s["frame"], frame, "{report}");
+        assert_eq!(s["points"], n, "{report}");
+        assert_eq!(report["particles"][frame], n, "{report}");
+        assert!(
+            s["covered"].as_u64().unwrap() > 2000,
+            "little drawn: {report}"
+        );
+    }
+    let shot = dir.path().join("shot.png");
+    let r = Command::new(&browser)
+        .args(flags)
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(&url)
+        .output()
+        .unwrap();
+    assert!(shot.is_file(), "{}", String::from_utf8_lossy(&r.stderr));
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let channels = info.line_size / info.width as usize;
+    let first = buf[..3].to_vec();
+    let differing = buf.chunks(channels).filter(|p| p[..3] != first[..]).count();
+    assert!(
+        differing > (info.width * info.height / 50) as usize,
+        "a blank screenshot: {differing} pixels"
+    );
+}

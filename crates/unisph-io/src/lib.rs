@@ -16,7 +16,7 @@ pub use frame::{Column, Frame, UnknownField};
 pub use ply::write_ply;
 pub use pvd::PvdSeries;
 pub use read::{read_vtu, FrameData, PointArray};
-pub use vtu::{encode_mesh_vtu, write_vtu};
+pub use vtu::{base64, encode_mesh_vtu, write_vtu};
 
 use std::io::Write;
 use std::path::Path;

@@ -112,7 +112,7 @@ pub fn write_vtu(path: &Path, frame: &Frame) -> std::io::Result<()> {
 }
 
 /// Standard base64 (RFC 4648) with padding.
-fn base64(data: &[u8]) -> String {
+pub fn base64(data: &[u8]) -> String {
     const ABC: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(data.len().div_ceil(3) * 4);
     for chunk in data.chunks(3) {
