@@ -458,12 +458,23 @@ pub fn render_frames(opts: &Options) -> ExitCode {
                 Err(e) => return fail(BAD_INPUT, e),
             }
         };
+        // The rigid bodies' samples of this frame, where the run has them.
+        let bodies_file = stem
+            .rsplit_once('_')
+            .map(|(name, k)| f.with_file_name(format!("{name}_bodies_{k}.vtu")))
+            .filter(|p| p.is_file());
+        let bodies = match bodies_file.map(|p| unisph_io::read_vtu(&p)) {
+            Some(Ok(b)) => b.points,
+            Some(Err(e)) => return fail(BAD_INPUT, e),
+            None => Vec::new(),
+        };
         let t = Instant::now();
         let decor = Decor {
             lines: &walls,
             caption: Some(&caption),
             font,
             mesh: mesh.as_ref(),
+            bodies: &bodies,
         };
         // Under a surface, the fluid's particles would show through it: only the solids'.
         let (points, coloring) = match &mesh {

@@ -103,11 +103,15 @@ impl Preview {
             self.range = Some((lo, hi));
         }
         let caption = format!("t = {:.3} s", world.time);
+        let bodies = unisph_io::Frame::bodies(world)
+            .map(|f| unisph_io::render::points_of(&f.positions))
+            .unwrap_or_default();
         let decor = Decor {
             lines: &self.lines,
             caption: Some(&caption),
             font: unisph_io::render::system_font(),
             mesh: None,
+            bodies: &bodies,
         };
         let points = points_of(&world.particles.x);
         let image = render(

@@ -375,7 +375,12 @@ pub struct Decor<'a> {
     pub font: Option<&'a [u8]>,
     /// A triangle mesh drawn with the particles, in [`SURFACE`] (the fluid's surface).
     pub mesh: Option<&'a crate::surface::Mesh>,
+    /// Spheres of the particle radius drawn in [`BODY`] (rigid bodies' surface samples).
+    pub bodies: &'a [[f32; 3]],
 }
+
+/// The colour of rigid bodies.
+pub const BODY: [u8; 3] = [160, 160, 168];
 
 /// The colour of surface meshes.
 pub const SURFACE: [u8; 3] = [70, 140, 215];
@@ -427,6 +432,14 @@ pub fn render(
     }
     let (f, r, u, focal) = camera.basis(height);
     // Screen disc of each particle: centre, radius (px), depth.
+    let n_points = points.len();
+    let all: Vec<[f32; 3]>;
+    let points = if decor.bodies.is_empty() {
+        points
+    } else {
+        all = points.iter().chain(decor.bodies).copied().collect();
+        &all
+    };
     let discs: Vec<Option<(f32, f32, f32, f32)>> = points
         .par_iter()
         .with_min_len(4096)
@@ -514,6 +527,9 @@ pub fn render(
         }
     }
     let color_of = |i: usize| -> [f32; 3] {
+        if i >= n_points {
+            return BODY.map(|v| v as f32 / 255.0);
+        }
         let c = match coloring {
             Coloring::Values {
                 values, min, max, ..

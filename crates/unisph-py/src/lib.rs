@@ -802,11 +802,15 @@ impl Simulation {
             camera.fov = f;
         }
         let caption = format!("t = {:.3} s", world.time);
+        let bodies = unisph_io::Frame::bodies(world)
+            .map(|f| unisph_io::render::points_of(&f.positions))
+            .unwrap_or_default();
         let decor = Decor {
             lines: &lines,
             caption: Some(&caption),
             font: unisph_io::render::system_font(),
             mesh: None,
+            bodies: &bodies,
         };
         let png = Self::detached(py, &self.pool, || {
             render(&points, radius, &coloring, &camera, (w, h), &decor).png()

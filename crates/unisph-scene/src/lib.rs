@@ -33,8 +33,8 @@ pub fn load_within(path: &Path, max_memory: Option<u64>) -> Result<Built, SceneE
         .map_err(|e| e.in_file(&file))
 }
 
-/// The boxes (min, max corners, m) of a scene's `box_container` objects, read from its JSON text
-/// as far as it reads (for previews: nothing for a text that does not).
+/// The boxes (min, max corners, m) of a scene's `box_container` and `wall_block` objects, read
+/// from its JSON text as far as it reads (for previews: nothing for a text that does not).
 pub fn box_containers(text: &str) -> Vec<([f32; 3], [f32; 3])> {
     let Ok(v) = serde_json::from_str::<serde_json::Value>(text) else {
         return Vec::new();
@@ -52,7 +52,7 @@ pub fn box_containers(text: &str) -> Vec<([f32; 3], [f32; 3])> {
         .as_array()
         .into_iter()
         .flatten()
-        .filter(|o| o["type"] == "box_container")
+        .filter(|o| o["type"] == "box_container" || o["type"] == "wall_block")
         .filter_map(|o| Some((point(o.get("min"))?, point(o.get("max"))?)))
         .collect()
 }
