@@ -274,6 +274,49 @@ fn kept(coloring: Coloring, keep: &[bool]) -> Coloring {
     }
 }
 
+/// What `render` and `mesh` read of a run's folder.
+struct RunFolder {
+    /// The VTU frames, in order.
+    files: Vec<PathBuf>,
+    radius: f32,
+    /// The edges of its box walls.
+    walls: Vec<([f32; 3], [f32; 3])>,
+    /// The scene as copied there, if it parses.
+    scene: Option<unisph_scene::Scene>,
+    /// Which materials are solids (`solid_materials`).
+    solid: Vec<bool>,
+}
+
+impl RunFolder {
+    fn open(dir: &Path, command: &str) -> Result<Self, ExitCode> {
+        let files = match frame_files(dir) {
+            Ok(f) if !f.is_empty() => f,
+            _ => {
+                return Err(fail(
+                    BAD_INPUT,
+                    format!(
+                        "{}: no VTU frames in {}/vtu ({command} reads the frames of a run whose output.formats has \"vtu\")",
+                        dir.display(),
+                        dir.display()
+                    ),
+                ))
+            }
+        };
+        let (radius, walls) = scene_of(dir).map_err(|e| fail(BAD_INPUT, e))?;
+        let scene = std::fs::read_to_string(dir.join("scene.json"))
+            .ok()
+            .and_then(|t| unisph_scene::schema::parse(&t).ok());
+        let solid = solid_materials(scene.as_ref());
+        Ok(Self {
+            files,
+            radius,
+            walls,
+            scene,
+            solid,
+        })
+    }
+}
+
 pub fn render_frames(opts: &Options) -> ExitCode {
     if let Some(n) = opts.threads {
         if let Err(e) = crate::run::use_threads(n) {
@@ -281,27 +324,16 @@ pub fn render_frames(opts: &Options) -> ExitCode {
         }
     }
     let dir = &opts.output;
-    let files = match frame_files(dir) {
-        Ok(f) if !f.is_empty() => f,
-        Ok(_) | Err(_) => {
-            return fail(
-                BAD_INPUT,
-                format!(
-                    "{}: no VTU frames in {}/vtu (render reads the frames of a run whose output.formats has \"vtu\")",
-                    dir.display(),
-                    dir.display()
-                ),
-            )
-        }
-    };
-    let (radius, walls) = match scene_of(dir) {
+    let RunFolder {
+        files,
+        radius,
+        walls,
+        scene: _,
+        solid,
+    } = match RunFolder::open(dir, "render") {
         Ok(r) => r,
-        Err(e) => return fail(BAD_INPUT, e),
+        Err(code) => return code,
     };
-    let scene = std::fs::read_to_string(dir.join("scene.json"))
-        .ok()
-        .and_then(|t| unisph_scene::schema::parse(&t).ok());
-    let solid = solid_materials(scene.as_ref());
     let read = |f: &Path| unisph_io::read_vtu(f).map_err(|e| fail(BAD_INPUT, e));
     // First pass: the bounds of every frame (one camera for the whole series) and the
     // attribute's range (one colour scale).
@@ -551,30 +583,17 @@ pub fn mesh_frames(opts: &MeshOptions) -> ExitCode {
         }
     }
     let dir = &opts.output;
-    let files = match frame_files(dir) {
-        Ok(f) if !f.is_empty() => f,
-        _ => {
-            return fail(
-                BAD_INPUT,
-                format!(
-                    "{}: no VTU frames in {}/vtu (mesh reads the frames of a run whose output.formats has \"vtu\")",
-                    dir.display(),
-                    dir.display()
-                ),
-            )
-        }
-    };
-    let (radius, _) = match scene_of(dir) {
+    let RunFolder {
+        files,
+        radius,
+        scene,
+        solid,
+        ..
+    } = match RunFolder::open(dir, "mesh") {
         Ok(r) => r,
-        Err(e) => return fail(BAD_INPUT, e),
+        Err(code) => return code,
     };
-    // The scene's reconstruction and which materials are solids (materials sorted by name, as
-    // the `material` attribute numbers them).
-    let scene = std::fs::read_to_string(dir.join("scene.json"))
-        .ok()
-        .and_then(|t| unisph_scene::schema::parse(&t).ok());
     let spec = scene.as_ref().map(|s| s.output.surface).unwrap_or_default();
-    let solid = solid_materials(scene.as_ref());
     let mut params = crate::run::surface_params([
         spec.smoothing_length as f32,
         spec.cube_size as f32,

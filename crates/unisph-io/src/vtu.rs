@@ -9,20 +9,22 @@ use unisph::field::FieldValues;
 use crate::frame::{push_real, real_is_f64, Frame};
 use crate::write_atomic;
 
+/// A binary data array: a UInt64 byte count, then the bytes, in base64.
+fn array(xml: &mut String, ty: &str, name: &str, comps: usize, data: Vec<u8>) {
+    let mut block = (data.len() as u64).to_le_bytes().to_vec();
+    block.extend_from_slice(&data);
+    let _ = writeln!(
+        xml,
+        "        <DataArray type=\"{ty}\" Name=\"{name}\" NumberOfComponents=\"{comps}\" format=\"binary\">{}</DataArray>",
+        base64(&block)
+    );
+}
+
 /// Encode a frame as VTU bytes.
 pub fn encode_vtu(frame: &Frame) -> Vec<u8> {
     let n = frame.len();
     let float = if real_is_f64() { "Float64" } else { "Float32" };
     let mut xml = String::new();
-    let array = |xml: &mut String, ty: &str, name: &str, comps: usize, data: Vec<u8>| {
-        let mut block = (data.len() as u64).to_le_bytes().to_vec();
-        block.extend_from_slice(&data);
-        let _ = writeln!(
-            xml,
-            "        <DataArray type=\"{ty}\" Name=\"{name}\" NumberOfComponents=\"{comps}\" format=\"binary\">{}</DataArray>",
-            base64(&block)
-        );
-    };
     let _ = write!(
         xml,
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{}</DataArray>\n    </FieldData>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n      <PointData>\n",
@@ -71,15 +73,6 @@ pub fn encode_vtu(frame: &Frame) -> Vec<u8> {
 pub fn encode_mesh_vtu(mesh: &crate::surface::Mesh, time: f64) -> Vec<u8> {
     let (n, m) = (mesh.vertices.len(), mesh.triangles.len());
     let mut xml = String::new();
-    let array = |xml: &mut String, ty: &str, name: &str, comps: usize, data: Vec<u8>| {
-        let mut block = (data.len() as u64).to_le_bytes().to_vec();
-        block.extend_from_slice(&data);
-        let _ = writeln!(
-            xml,
-            "        <DataArray type=\"{ty}\" Name=\"{name}\" NumberOfComponents=\"{comps}\" format=\"binary\">{}</DataArray>",
-            base64(&block)
-        );
-    };
     let _ = write!(
         xml,
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{time}</DataArray>\n    </FieldData>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{m}\">\n      <Points>\n"
