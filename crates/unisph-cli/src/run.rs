@@ -437,22 +437,18 @@ impl Writer {
                 self.bodies_pvd.as_mut(),
             )?;
         }
-        if formats.contains(&Format::Surface) {
+        // The fluid's surface (the `surface` format), solids left out.
+        if let Some(pvd) = &mut self.surface_pvd {
             let fluid: Vec<unisph::Vec3> = (0..world.particles.len())
                 .filter(|&i| !world.materials[world.particles.material[i] as usize].solid)
                 .map(|i| world.particles.x[i])
                 .collect();
             let radius = unisph_io::render::to_f32(world.settings.particle_radius);
-            let mesh = unisph_io::surface::reconstruct(
-                &unisph_io::render::points_of(&fluid),
-                radius,
-                &self.surface,
-            )
-            .map_err(std::io::Error::other)?;
+            let points = unisph_io::render::points_of(&fluid);
+            let mesh = unisph_io::surface::reconstruct(&points, radius, &self.surface)
+                .map_err(std::io::Error::other)?;
             let stem = format!("{}_{index:06}", self.name);
-            if let Some(pvd) = &mut self.surface_pvd {
-                unisph_io::surface::write_frame(dir, &stem, &mesh, world.time, pvd)?;
-            }
+            unisph_io::surface::write_frame(dir, &stem, &mesh, world.time, pvd)?;
         }
         if let Some(p) = &mut self.preview {
             p.draw(
