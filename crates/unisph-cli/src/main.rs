@@ -109,6 +109,9 @@ enum Command {
         /// Put every k-th frame in the page only (a smaller page for a long run).
         #[arg(long, default_value_t = 1)]
         every: usize,
+        /// Serve the page at http://127.0.0.1:PORT/ too, until stopped.
+        #[arg(long, value_name = "PORT")]
+        serve: Option<u16>,
     },
     /// Validate a scene and print particle counts, support radius, masses, memory and Δt.
     Check {
@@ -228,7 +231,15 @@ fn dispatch(cli: Cli) -> ExitCode {
             iso_surface_threshold,
             threads,
         }),
-        Command::View { output, every } => view::view(&view::Options { output, every }),
+        Command::View {
+            output,
+            every,
+            serve,
+        } => view::view(&view::Options {
+            output,
+            every,
+            serve,
+        }),
         Command::Check { scene, max_memory } => run::check(&scene, max_memory),
         Command::Validate { name: None, .. } => {
             print!("validation cases:\n{}", validate::list());

@@ -334,6 +334,14 @@ pub fn render_frames(opts: &Options) -> ExitCode {
         Ok(r) => r,
         Err(code) => return code,
     };
+    // The walls' samples, which `run` writes once (WALLS).
+    let wall_samples = match dir.join(crate::run::WALLS) {
+        p if p.is_file() => match unisph_io::read_vtu(&p) {
+            Ok(w) => w.points,
+            Err(e) => return fail(BAD_INPUT, e),
+        },
+        _ => Vec::new(),
+    };
     let read = |f: &Path| unisph_io::read_vtu(f).map_err(|e| fail(BAD_INPUT, e));
     // First pass: the bounds of every frame (one camera for the whole series) and the
     // attribute's range (one colour scale).
@@ -507,6 +515,7 @@ pub fn render_frames(opts: &Options) -> ExitCode {
             font,
             mesh: mesh.as_ref(),
             bodies: &bodies,
+            walls: &wall_samples,
         };
         // Under a surface, the fluid's particles would show through it: only the solids'.
         let (points, coloring) = match &mesh {

@@ -103,6 +103,7 @@ impl Preview {
             self.range = Some((lo, hi));
         }
         let caption = format!("t = {:.3} s", world.time);
+        let walls = unisph_io::render::wall_points(world);
         let bodies = unisph_io::Frame::bodies(world)
             .map(|f| unisph_io::render::points_of(&f.positions))
             .unwrap_or_default();
@@ -112,6 +113,7 @@ impl Preview {
             font: unisph_io::render::system_font(),
             mesh: None,
             bodies: &bodies,
+            walls: &walls,
         };
         let points = points_of(&world.particles.x);
         let image = render(
@@ -125,6 +127,9 @@ impl Preview {
         unisph_io::write_atomic(path, &image.png())
     }
 }
+
+/// The walls' samples of a run, written once for its images.
+pub const WALLS: &str = "walls.vtu";
 
 /// The checkpoint file of an output folder.
 pub const CHECKPOINT: &str = "checkpoint.bin";
@@ -526,7 +531,7 @@ fn write_series(
 fn is_output(name: &str) -> bool {
     matches!(
         name,
-        "scene.json" | "bodies.csv" | "vtu" | "ply" | "png" | "surface" | CHECKPOINT
+        "scene.json" | "bodies.csv" | "vtu" | "ply" | "png" | "surface" | CHECKPOINT | WALLS
     ) || name.ends_with(".pvd")
 }
 
@@ -668,6 +673,18 @@ fn run_on_pool(opts: &Options) -> ExitCode {
         return fail(
             SIM_FAILED,
             format!("writing frame 0 to {}: {e}", dir.display()),
+        );
+    }
+    // The walls, for the images of `render` (they do not move).
+    let walls = unisph_io::Frame {
+        time: 0.0,
+        positions: built.world.boundary.x[..built.world.boundary.moving_start()].to_vec(),
+        columns: Vec::new(),
+    };
+    if let Err(e) = unisph_io::write_vtu(&dir.join(WALLS), &walls) {
+        return fail(
+            SIM_FAILED,
+            format!("writing {}: {e}", dir.join(WALLS).display()),
         );
     }
     let log = match step_log(opts.stepping.log_steps.as_deref(), &built.world) {

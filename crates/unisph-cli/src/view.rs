@@ -14,6 +14,8 @@ pub struct Options {
     pub output: PathBuf,
     /// Every k-th frame only.
     pub every: usize,
+    /// Serve the page on localhost at this port, until stopped.
+    pub serve: Option<u16>,
 }
 
 fn fail(msg: impl std::fmt::Display) -> ExitCode {
@@ -104,7 +106,28 @@ pub fn page(dir: &Path, every: usize) -> Result<String, String> {
         .filter(|(_, r)| r.0 <= r.1)
         .map(|(n, r)| (n, serde_json::json!([r.0, r.1])))
         .collect();
+    // The scene's metadata: its pressure solver and materials with their methods.
+    let method = |v: &serde_json::Value| v.get("method").and_then(|m| m.as_str()).map(String::from);
+    let materials: Vec<String> = scene["materials"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .map(|(name, m)| {
+            let methods: Vec<String> = m
+                .as_object()
+                .into_iter()
+                .flatten()
+                .filter_map(|(_, v)| method(v))
+                .collect();
+            match methods.is_empty() {
+                true => name.clone(),
+                false => format!("{name} ({})", methods.join(", ")),
+            }
+        })
+        .collect();
+    let pressure = method(&scene["simulation"]["pressure"]).unwrap_or_else(|| "dfsph".into());
     let data = serde_json::json!({
+        "scene": format!("{pressure}; {}; r = {radius} m", materials.join(", ")),
         "name": name,
         "radius": radius,
         "frameRate": frame_rate,
@@ -139,5 +162,32 @@ pub fn view(opts: &Options) -> ExitCode {
         path.display(),
         html.len() as f64 / 1048576.0
     );
+    match opts.serve {
+        Some(port) => serve(port, &html),
+        None => ExitCode::SUCCESS,
+    }
+}
+
+/// Serve `html` at http://127.0.0.1:`port`/ until the process is stopped.
+fn serve(port: u16, html: &str) -> ExitCode {
+    use std::io::{Read, Write};
+    let listener = match std::net::TcpListener::bind(("127.0.0.1", port)) {
+        Ok(l) => l,
+        Err(e) => return fail(format!("--serve {port}: {e}")),
+    };
+    println!("serving it at http://127.0.0.1:{port}/ (Ctrl-C stops)");
+    let head = format!(
+        "HTTP/1.1 200 OK\r\nContent-Type: text/html; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        html.len()
+    );
+    for stream in listener.incoming() {
+        let Ok(mut stream) = stream else { continue };
+        // The request itself does not matter: every path gets the page.
+        let mut buf = [0u8; 4096];
+        let _ = stream.read(&mut buf);
+        let _ = stream
+            .write_all(head.as_bytes())
+            .and_then(|_| stream.write_all(html.as_bytes()));
+    }
     ExitCode::SUCCESS
 }

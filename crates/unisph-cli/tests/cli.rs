@@ -590,10 +590,10 @@ fn frames_are_identical_on_one_and_two_threads() {
         }
         let files = files_under(&outs[0]);
         assert_eq!(files, files_under(&outs[1]));
-        // 0.2 s at 30 frames/s: frames 0..=6.
+        // 0.2 s at 30 frames/s: frames 0..=6 (and the walls' samples, not a frame).
         let frames = files
             .iter()
-            .filter(|f| f.extension().is_some_and(|e| e == "vtu"))
+            .filter(|f| f.extension().is_some_and(|e| e == "vtu") && f.starts_with("vtu"))
             .count();
         assert_eq!(frames, 7, "{name}: {files:?}");
         for f in &files {
@@ -1888,6 +1888,35 @@ fn the_viewer_plays_the_frames_in_a_real_browser() {
         Some(2)
     );
 
+    // --serve: the same page over HTTP on localhost.
+    let port = 20000 + (std::process::id() % 20000) as u16;
+    let mut server = Command::new(env!("CARGO_BIN_EXE_unisph"))
+        .args(["view", o, "--serve", &port.to_string()])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut served = String::new();
+    for _ in 0..100 {
+        use std::io::{Read, Write};
+        if let Ok(mut c) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+            c.write_all(b"GET / HTTP/1.0\r\n\r\n").unwrap();
+            c.read_to_string(&mut served).unwrap();
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    server.kill().unwrap();
+    let _ = server.wait();
+    assert!(
+        served.starts_with("HTTP/1.1 200 OK"),
+        "{}",
+        &served[..served.len().min(200)]
+    );
+    assert!(
+        served.ends_with(&html),
+        "the served page is the written one"
+    );
+
     let Some(browser) = chromium() else {
         assert!(
             std::env::var_os("CI").is_none(),
@@ -1916,6 +1945,13 @@ fn the_viewer_plays_the_frames_in_a_real_browser() {
         .and_then(|s| s.split("</pre>").next())
         .unwrap_or_else(|| panic!("no status in the page: {dom}"));
     let report: serde_json::Value = serde_json::from_str(status).unwrap();
+    // The scene's metadata on the page: its pressure solver and material with its method.
+    let meta = dom.split("<div id=\"meta\">").nth(1).unwrap_or_default();
+    assert!(
+        meta.starts_with("dam_break: wcsph; water (standard)"),
+        "{}",
+        &meta[..meta.len().min(200)]
+    );
     let n = 12 * 25 * 12; // the dam break's fluid block at d = 0.04 m
     assert_eq!(report["frames"], 4, "{report}");
     let steps = report["report"].as_array().unwrap();

@@ -45,7 +45,8 @@ fn run(scene: &Path, end_time: &str, threads: &str, out: &Path) -> (u64, usize) 
     let mut hash = 0xcbf2_9ce4_8422_2325u64;
     let mut frames = 0;
     for f in files_under(out) {
-        if f == Path::new("scene.json") {
+        // The copied scene, and the walls' samples written once for images: not frames.
+        if f == Path::new("scene.json") || f == Path::new("walls.vtu") {
             continue;
         }
         frames += usize::from(f.extension().is_some_and(|e| e == "vtu" || e == "ply"));

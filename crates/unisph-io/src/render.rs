@@ -217,6 +217,11 @@ pub fn framing_camera(
     Camera::framing(lo, hi, aspect)
 }
 
+/// The static boundary samples of a world (its walls), as points.
+pub fn wall_points(world: &unisph::World) -> Vec<[f32; 3]> {
+    points_of(&world.boundary.x[..world.boundary.moving_start()])
+}
+
 /// The twelve edges of the box `lo`–`hi`.
 pub fn box_edges(lo: [f32; 3], hi: [f32; 3]) -> Vec<([f32; 3], [f32; 3])> {
     let corner = |k: usize| [0, 1, 2].map(|a| if k >> a & 1 == 1 { hi[a] } else { lo[a] });
@@ -377,6 +382,8 @@ pub struct Decor<'a> {
     pub mesh: Option<&'a crate::surface::Mesh>,
     /// Spheres of the particle radius drawn in [`BODY`] (rigid bodies' surface samples).
     pub bodies: &'a [[f32; 3]],
+    /// Points drawn as faint dots under the particles (the walls' samples).
+    pub walls: &'a [[f32; 3]],
 }
 
 /// The colour of rigid bodies.
@@ -429,6 +436,11 @@ pub fn render(
     let mut image = Image::new(width, height, BACKGROUND);
     for &(a, b) in decor.lines {
         line(&mut image, camera, a, b);
+    }
+    for &p in decor.walls {
+        if let Some((x, y, _)) = camera.project(p, width, height) {
+            image.blend(x as i64, y as i64, WALL, 0.12);
+        }
     }
     let (f, r, u, focal) = camera.basis(height);
     // Screen disc of each particle: centre, radius (px), depth.

@@ -802,6 +802,7 @@ impl Simulation {
             camera.fov = f;
         }
         let caption = format!("t = {:.3} s", world.time);
+        let walls = unisph_io::render::wall_points(world);
         let bodies = unisph_io::Frame::bodies(world)
             .map(|f| unisph_io::render::points_of(&f.positions))
             .unwrap_or_default();
@@ -811,6 +812,7 @@ impl Simulation {
             font: unisph_io::render::system_font(),
             mesh: None,
             bodies: &bodies,
+            walls: &walls,
         };
         let png = Self::detached(py, &self.pool, || {
             render(&points, radius, &coloring, &camera, (w, h), &decor).png()
