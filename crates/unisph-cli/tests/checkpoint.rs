@@ -161,9 +161,9 @@ fn stop_after(args: &[&str], after: Duration, signal: i32) -> (Option<i32>, bool
     (child.wait().unwrap().code(), true)
 }
 
-/// 20 runs, each killed with SIGKILL at a random moment, its resume killed again at another,
-/// then resumed to the end: every one writes the frames of the run never stopped. One more is
-/// stopped by SIGTERM, which writes a checkpoint and exits 143.
+/// Runs killed with SIGKILL at random moments, their resumes killed again at others, then
+/// resumed to the end, until 20 kills have landed: every one writes the frames of the run never
+/// stopped. One more is stopped by SIGTERM, which writes a checkpoint and exits 143.
 #[test]
 fn runs_killed_at_random_moments_resume_to_the_same_frames() {
     let tmp = tempfile::tempdir().unwrap();
@@ -178,7 +178,12 @@ fn runs_killed_at_random_moments_resume_to_the_same_frames() {
     let span = start.elapsed();
     let mut moments = Moments(0x9e37_79b9_7f4a_7c15);
     let mut kills = 0;
-    for trial in 0..20 {
+    // Trials until 20 kills have landed (a kill that comes after its run ended is no kill), at
+    // most 60.
+    let mut trial = 0;
+    while kills < 20 {
+        assert!(trial < 60, "only {kills} kills landed in {trial} trials");
+        trial += 1;
         let dir = tmp.path().join(format!("trial{trial}"));
         let d = dir.to_str().unwrap();
         let run = [
@@ -208,11 +213,9 @@ fn runs_killed_at_random_moments_resume_to_the_same_frames() {
             ok(unisph(&run), &format!("trial {trial}"));
         }
         assert_same_frames(&whole, &dir, &format!("trial {trial}"));
+        // Keep the disk small: a trial's folder is 1-2 MB.
+        std::fs::remove_dir_all(&dir).unwrap();
     }
-    assert!(
-        kills >= 20,
-        "only {kills} kills landed before the runs ended"
-    );
 
     let dir = tmp.path().join("term");
     let d = dir.to_str().unwrap();
