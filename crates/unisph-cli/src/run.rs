@@ -57,7 +57,6 @@ pub struct Stepping {
 struct Preview {
     camera: unisph_io::render::Camera,
     lines: Vec<([f32; 3], [f32; 3])>,
-    radius: f32,
     /// The speeds seen so far, the colour scale.
     range: Option<(f32, f32)>,
 }
@@ -87,13 +86,12 @@ impl Preview {
         Self {
             camera,
             lines,
-            radius,
             range: None,
         }
     }
 
     fn draw(&mut self, world: &unisph::World, path: &Path) -> std::io::Result<()> {
-        use unisph_io::render::{points_of, render, world_coloring, Coloring, Decor};
+        use unisph_io::render::{render_world, world_coloring, Coloring};
         let mut coloring = world_coloring(world, Some("velocity"), None).unwrap_or(Coloring::Plain);
         if let Coloring::Values { min, max, .. } = &mut coloring {
             let (lo, hi) = self
@@ -102,28 +100,7 @@ impl Preview {
             (*min, *max) = (lo, hi);
             self.range = Some((lo, hi));
         }
-        let caption = format!("t = {:.3} s", world.time);
-        let walls = unisph_io::render::wall_points(world);
-        let bodies = unisph_io::Frame::bodies(world)
-            .map(|f| unisph_io::render::points_of(&f.positions))
-            .unwrap_or_default();
-        let decor = Decor {
-            lines: &self.lines,
-            caption: Some(&caption),
-            font: unisph_io::render::system_font(),
-            mesh: None,
-            bodies: &bodies,
-            walls: &walls,
-        };
-        let points = points_of(&world.particles.x);
-        let image = render(
-            &points,
-            self.radius,
-            &coloring,
-            &self.camera,
-            PREVIEW_SIZE,
-            &decor,
-        );
+        let image = render_world(world, &coloring, &self.camera, PREVIEW_SIZE, &self.lines);
         unisph_io::write_atomic(path, &image.png())
     }
 }

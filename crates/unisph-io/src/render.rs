@@ -217,6 +217,39 @@ pub fn framing_camera(
     Camera::framing(lo, hi, aspect)
 }
 
+/// An image of a world as it is: its particles coloured by `coloring`, its rigid bodies, its
+/// walls' samples and `lines` faint, the time, seen by `camera`.
+pub fn render_world(
+    world: &unisph::World,
+    coloring: &Coloring,
+    camera: &Camera,
+    size: (u32, u32),
+    lines: &[([f32; 3], [f32; 3])],
+) -> Image {
+    let caption = format!("t = {:.3} s", world.time);
+    let walls = wall_points(world);
+    let bodies = crate::Frame::bodies(world)
+        .map(|f| points_of(&f.positions))
+        .unwrap_or_default();
+    let decor = Decor {
+        lines,
+        caption: Some(&caption),
+        font: system_font(),
+        mesh: None,
+        bodies: &bodies,
+        walls: &walls,
+    };
+    let radius = to_f32(world.settings.particle_radius);
+    render(
+        &points_of(&world.particles.x),
+        radius,
+        coloring,
+        camera,
+        size,
+        &decor,
+    )
+}
+
 /// The static boundary samples of a world (its walls), as points.
 pub fn wall_points(world: &unisph::World) -> Vec<[f32; 3]> {
     points_of(&world.boundary.x[..world.boundary.moving_start()])

@@ -761,7 +761,7 @@ impl Simulation {
         fov: Option<f32>,
     ) -> PyResult<Bound<'py, PyBytes>> {
         use unisph_io::render::{
-            box_edges, framing_camera, points_of, render, to_f32, world_coloring, Decor,
+            box_edges, framing_camera, points_of, render_world, to_f32, world_coloring,
         };
         let (w, h) = size;
         if !((16..=8192).contains(&w) && (16..=8192).contains(&h)) {
@@ -801,21 +801,8 @@ impl Simulation {
         if let Some(f) = fov {
             camera.fov = f;
         }
-        let caption = format!("t = {:.3} s", world.time);
-        let walls = unisph_io::render::wall_points(world);
-        let bodies = unisph_io::Frame::bodies(world)
-            .map(|f| unisph_io::render::points_of(&f.positions))
-            .unwrap_or_default();
-        let decor = Decor {
-            lines: &lines,
-            caption: Some(&caption),
-            font: unisph_io::render::system_font(),
-            mesh: None,
-            bodies: &bodies,
-            walls: &walls,
-        };
         let png = Self::detached(py, &self.pool, || {
-            render(&points, radius, &coloring, &camera, (w, h), &decor).png()
+            render_world(world, &coloring, &camera, (w, h), &lines).png()
         });
         if let Some(path) = path {
             unisph_io::write_atomic(&path, &png)
