@@ -301,6 +301,57 @@ fn iisph_wendland_column_stays_bounded() {
     wendland_column_stays_bounded(METHODS[1]);
 }
 
+/// A box of inviscid water at rest, 0.1 × 0.1 m at d = 5 mm (20 × 20 particles, 4 deep,
+/// periodic in z), at the default time step for 0.3 s: the largest kinetic energy over its
+/// potential energy m g H/2 (the lattice compacts a little under gravity).
+fn resting_box_energy(method: &str) -> f64 {
+    let text = r#"{
+  "simulation": { "particle_radius": 0.0025, "end_time": 1, "pressure": { "method": "METHOD" },
+    "periodic": { "z": [0, 0.02] } },
+  "materials": { "water": { "density": 1000 } },
+  "objects": [
+    { "type": "fluid_block", "material": "water", "min": [0, 0, 0], "max": [0.1, 0.1, 0.02] },
+    { "type": "wall_block", "min": [-0.015, -0.015, 0], "max": [0.115, 0, 0.02] },
+    { "type": "wall_block", "min": [-0.015, 0, 0], "max": [0, 0.15, 0.02] },
+    { "type": "wall_block", "min": [0.1, 0, 0], "max": [0.115, 0.15, 0.02] }
+  ]
+}"#;
+    let mut b = scene(&text.replace("METHOD", method));
+    let w = &mut b.world;
+    let p = &w.particles;
+    let mass: f64 = p.mass.iter().map(|&m| m as f64).sum();
+    let potential = mass * 9.81 * 0.05;
+    let mut worst: f64 = 0.0;
+    while w.time < 0.3 - 1e-9 {
+        w.step(1.0).unwrap_or_else(|e| panic!("{e}"));
+        let p = &w.particles;
+        let kinetic: f64 = (0..p.len())
+            .map(|i| 0.5 * (p.mass[i] * p.v[i].length_squared()) as f64)
+            .sum();
+        worst = worst.max(kinetic / potential);
+    }
+    eprintln!(
+        "{method}: largest kinetic energy {worst:.2e} of the potential, last step {:.2e} s ({})",
+        w.last_dt, w.last_limit_reason
+    );
+    worst
+}
+
+/// At d = 5 mm the default largest step, 5 ms, lets gravity compress the fluid by 5 % of a
+/// spacing per step, and the box blew up (DFSPH: 6 m/s and 15× the potential energy within
+/// 0.15 s). The implicit solves bound Δt by 0.1 √(d/|a|) (`pressure::acceleration_limit`); with
+/// it the box keeps below 0.2 % of its potential energy. Bound 1 %.
+#[test]
+fn a_resting_box_of_inviscid_water_does_not_blow_up_at_the_default_step() {
+    for method in METHODS {
+        let energy = resting_box_energy(method);
+        assert!(
+            energy < 0.01,
+            "{method}: kinetic energy {energy:e} of the potential"
+        );
+    }
+}
+
 #[test]
 fn dfsph_water_column_is_hydrostatic() {
     hydrostatic(METHODS[0]);

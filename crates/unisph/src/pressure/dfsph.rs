@@ -169,6 +169,10 @@ impl Stage for Dfsph {
         "dfsph"
     }
 
+    fn time_step_limit(&self, ctx: &crate::stage::LimitContext) -> Option<crate::timestep::Limit> {
+        crate::pressure::acceleration_limit(ctx)
+    }
+
     fn state(
         &mut self,
         s: &mut crate::checkpoint::State,

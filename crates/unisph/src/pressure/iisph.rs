@@ -116,6 +116,10 @@ impl Stage for Iisph {
         "iisph"
     }
 
+    fn time_step_limit(&self, ctx: &crate::stage::LimitContext) -> Option<crate::timestep::Limit> {
+        crate::pressure::acceleration_limit(ctx)
+    }
+
     fn state(
         &mut self,
         s: &mut crate::checkpoint::State,
