@@ -112,8 +112,12 @@ pub fn acceleration_limit(ctx: &crate::stage::LimitContext) -> Option<crate::tim
     })
 }
 
-/// λ of [`acceleration_limit`]: a Δt²/d ≤ 1 %, 1.5× below the largest step that settled.
-pub const ACCELERATION_LIMIT: Real = 0.1;
+/// λ of [`acceleration_limit`]: a Δt²/d ≤ 1.4 %, 1.3× below the largest step that settled and
+/// 1.8× below the smallest that blew up. At d = 2 cm it allows 5.4 ms, above the default largest
+/// step: 0.1 (4.5 ms there) moved IISPH's resting column from 0.8 % to 2.35 % off hydrostatic in
+/// its third layer (tests/implicit.rs, bound 2 %), the pressure resolving less of a layer's weight
+/// at the same density tolerance as Δt shrinks ([`accurate_density_tolerance`]).
+pub const ACCELERATION_LIMIT: Real = 0.12;
 
 /// The tightest mean density error an accuracy request may ask for: about what f32 density sums
 /// resolve.
