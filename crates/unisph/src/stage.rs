@@ -79,6 +79,8 @@ pub struct LimitContext {
     /// Fastest dynamic particle (m/s) and largest acceleration so far in the step (m/s²).
     pub v_max: Real,
     pub a_max: Real,
+    /// |g| (m/s²).
+    pub gravity: Real,
 }
 
 /// The profile and the statistics a stage adds to.

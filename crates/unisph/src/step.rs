@@ -320,6 +320,7 @@ impl World {
             support: h,
             v_max,
             a_max,
+            gravity: s.gravity.length(),
         };
         limits.extend(
             self.pipeline

@@ -170,7 +170,7 @@ impl Stage for Dfsph {
     }
 
     fn time_step_limit(&self, ctx: &crate::stage::LimitContext) -> Option<crate::timestep::Limit> {
-        crate::pressure::acceleration_limit(ctx)
+        crate::pressure::gravity_limit(ctx)
     }
 
     fn state(
