@@ -118,11 +118,10 @@ fn hydrostatic(method: &str) {
     eprintln!("{method}: worst layer deviation {worst:.4}, {watch:?}");
     // Issue #3: hydrostatic pressure within 2 % of ρ g (H − y) below the top two layers, the
     // floor layer included. Measured: DFSPH worst 1.25 % (third layer 0.988), IISPH 1.00 % (third
-    // layer 0.990); under a first version of the incompressible limit, 0.1 √(d/a) (4.5 ms
-    // steps here instead of 5), IISPH's third layer read 0.977. DFSPH's pressure is both solves'
-    // (see `Particles::pressure`); the density solve's alone reads 0.978 in the third layer. Measured
-    // over 1.5–2.0 s instead, while the column still moves, the third layer read 0.975 (DFSPH,
-    // density solve alone) and 1.025 (IISPH).
+    // layer 0.990). DFSPH's pressure is both solves' (see `Particles::pressure`); the density
+    // solve's alone reads 0.978 in the third layer. Measured over 1.5–2.0 s instead, while the
+    // column still moves, the third layer read 0.975 (DFSPH, density solve alone) and 1.025
+    // (IISPH).
     assert!(worst < 0.02, "{method}: worst layer deviation {worst}");
     // Nearly at rest: mean speed below 1 % and the fastest particle below 5 % of √(2 g H),
     // H = 0.4 m (2.8 m/s). The fastest are single particles rattling next to the walls.
@@ -339,9 +338,9 @@ fn resting_box_energy(method: &str) -> f64 {
 }
 
 /// At d = 5 mm the default largest step, 5 ms, lets gravity compress the fluid by 5 % of a
-/// spacing per step, and the box blew up (DFSPH: 6 m/s and 15× the potential energy within
-/// 0.15 s). The implicit solves bound Δt by 0.12 √(d/|g|) (`pressure::gravity_limit`); with
-/// it the box keeps below 0.2 % of its potential energy. Bound 1 %.
+/// spacing per step, and this box blew up (DFSPH: 7 m/s at 0.15 s, 4.4× the potential energy).
+/// The implicit solves bound Δt by 0.12 √(d/|g|) (`pressure::gravity_limit`); with it the box
+/// keeps below 0.2 % of its potential energy. Bound 1 %.
 #[test]
 fn a_resting_box_of_inviscid_water_does_not_blow_up_at_the_default_step() {
     for method in METHODS {

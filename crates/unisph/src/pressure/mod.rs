@@ -95,18 +95,11 @@ pub trait PressureSolver: Stage {
     );
 }
 
-/// The implicit solves' bound on Δt from gravity: Δt ≤ λ √(d/|g|), λ = [`GRAVITY_LIMIT`].
-/// Over one step gravity moves a particle |g| Δt²/d spacings unresisted, and the density solve
-/// must undo that compression from a linearised density prediction; past about 2 % per step
-/// (λ ≈ 0.15–0.2) a resting box of inviscid water blew up. Measured with DFSPH/CG, 8000
-/// particles in a closed 0.1 m box at d = 5 mm (√(d/g) = 22.6 ms): Δt = 1, 2.5 and 3.5 ms settle
-/// (kinetic energy 0.15 % of the potential), 5 ms (λ = 0.22) reached 6.4 m/s and 15× the
-/// potential energy in 0.15 s, with or without the divergence solve; at d = 1 cm, 7 ms (λ = 0.22)
-/// and 10 ms blew up too, so the bound scales as √(d/g). Monaghan's explicit force limit
-/// 0.25 √(h/2a) (λ = 0.25 at h = 2d) let the 5 ms step through. Gravity, not the step's largest
-/// acceleration a: with √(d/a) the heavy rigid box of tests/rigid.rs (density ratio 10) blew up
-/// as it hit the floor of its pool (step 72, 0.22 s; the mechanism not traced), and it rests
-/// with √(d/g); the other forces keep their own limits.
+/// The implicit solves' bound on Δt from gravity: Δt ≤ λ √(d/|g|), λ = [`GRAVITY_LIMIT`]. Over
+/// one step gravity moves a particle |g| Δt²/d spacings unresisted, and the density solve must
+/// undo that compression from a linearised prediction: past about 2 % per step a resting box of
+/// water blew up (λ = 0.22 at d = 5 mm and at 1 cm; λ = 0.155 settled). Gravity, not the step's
+/// largest acceleration: the other forces keep their own limits.
 pub fn gravity_limit(ctx: &crate::stage::LimitContext) -> Option<crate::timestep::Limit> {
     (ctx.gravity > 0.0).then(|| crate::timestep::Limit {
         dt: GRAVITY_LIMIT * (ctx.spacing / ctx.gravity).sqrt(),
@@ -114,11 +107,9 @@ pub fn gravity_limit(ctx: &crate::stage::LimitContext) -> Option<crate::timestep
     })
 }
 
-/// λ of [`gravity_limit`]: |g| Δt²/d ≤ 1.4 %, 1.3× below the largest step that settled and
-/// 1.8× below the smallest that blew up. At d = 2 cm it allows 5.4 ms, above the default largest
-/// step: 0.1 (4.5 ms there) moved IISPH's resting column from 0.8 % to 2.35 % off hydrostatic in
-/// its third layer (tests/implicit.rs, bound 2 %), the pressure resolving less of a layer's weight
-/// at the same density tolerance as Δt shrinks ([`accurate_density_tolerance`]).
+/// λ of [`gravity_limit`]: |g| Δt²/d ≤ 1.4 %. At d = 2 cm it allows 5.4 ms, above the default
+/// largest step, so coarser scenes keep their steps (at 0.1, 4.5 ms there, IISPH's resting column
+/// read 2.35 % off hydrostatic, tests/implicit.rs).
 pub const GRAVITY_LIMIT: Real = 0.12;
 
 /// The tightest mean density error an accuracy request may ask for: about what f32 density sums
