@@ -652,13 +652,16 @@ fn run_on_pool(opts: &Options) -> ExitCode {
             format!("writing frame 0 to {}: {e}", dir.display()),
         );
     }
-    // The walls, for the images of `render` (they do not move).
+    // The walls, for the images of `render` (they do not move). The copy is dropped before the
+    // run: it would hold 12 B per sample throughout.
     let walls = unisph_io::Frame {
         time: 0.0,
         positions: built.world.boundary.x[..built.world.boundary.moving_start()].to_vec(),
         columns: Vec::new(),
     };
-    if let Err(e) = unisph_io::write_vtu(&dir.join(WALLS), &walls) {
+    let written = unisph_io::write_vtu(&dir.join(WALLS), &walls);
+    drop(walls);
+    if let Err(e) = written {
         return fail(
             SIM_FAILED,
             format!("writing {}: {e}", dir.join(WALLS).display()),
