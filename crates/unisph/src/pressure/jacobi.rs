@@ -235,6 +235,22 @@ impl PressureSystem {
     }
 }
 
+/// The most compression 1 − ρ̃ that one step's density solve removes: Δt/τ with τ = √(d/|g|),
+/// the time scale of a particle falling through its spacing (unbounded without gravity). The
+/// velocity that removing a compression ε creates is about ε d/Δt, so it stays below about
+/// √(|g| d) however small the step. A particle pinned between a wall and a box of density 10000
+/// resting on it stayed 2-7 % compressed, and with the full correction each step pushed the box
+/// up by ~1 m/s per step of 0.1 ms; the box flew back higher than it fell from. At the gravity
+/// limit's step (`pressure::gravity_limit`) the bound is 12 %, far above what a step leaves.
+fn compression_per_step(ctx: &StepContext) -> Real {
+    let g = ctx.gravity.length();
+    if g > 0.0 {
+        ctx.dt * (g / ctx.spacing).sqrt()
+    } else {
+        Real::INFINITY
+    }
+}
+
 /// The constant-density solve both DFSPH and IISPH end with. On entry `p.v` holds the predicted
 /// velocities v* = v + Δt a_nonpressure; on return the pressure-corrected ones. Source
 /// s_i = 1 − ρ̃_i − Δt D_i(v*) (METHODS' ρ̃*), unknown q = p Δt². The warm start is `how.warm` × the
@@ -273,8 +289,9 @@ pub fn correct_density(
     // The coupled phases begin first: moving samples' velocities enter the fluid's source.
     sys.begin_coupled(Solve::Density, &p.v, dt, warm, couplings);
     let counts = std::mem::take(&mut sys.neighbor_count);
+    let most = compression_per_step(ctx);
     sys.set_source(ctx.neighbors, &p.v, |i, d| {
-        let s = 1.0 - density[i] / rest_density[i] - dt * d;
+        let s = (1.0 - density[i] / rest_density[i]).max(-most) - dt * d;
         let clamp = match compression_only {
             CompressionOnly::Nowhere => false,
             CompressionOnly::Deficient(min) => counts[i] < min,
