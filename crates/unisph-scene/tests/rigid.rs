@@ -480,7 +480,13 @@ fn an_elastic_ball_bounces_off_a_rigid_block_without_interpenetration() {
 
 // The heavy end of the density-ratio range (METHODS.md §11): a box of ratio 10 dropped into the
 // pool sinks to the floor and rests there, at the fluid's time step (the mean step over the run
-// at least 1 ms; the fluid's CFL allows 2–4 ms here).
+// at least 1 ms; the fluid's CFL allows 2–4 ms here). It lands at about 1.7 m/s through the
+// water under it, and the water takes most of the impact: after its bottom first comes within a
+// spacing of the floor it rises at most 5 cm (a free bounce at 1.7 m/s would reach 14 cm), and no
+// fluid particle is faster than 100 m/s at any step (all of the box's kinetic energy in one
+// particle would give 120 m/s; the water squeezed from under the box jets out at 30-50 m/s).
+// Before the pressure solve counted the body's share of the fluid rows' diagonal and bounded the
+// compression a step removes, the box bounced back 30 cm and single particles reached 990 m/s.
 #[test]
 fn a_box_of_density_ratio_10_sinks_and_rests_stably() {
     let mut w = common::scene(
@@ -495,13 +501,22 @@ fn a_box_of_density_ratio_10_sinks_and_rests_stably() {
 }"#,
     )
     .world;
-    let mut t = 0.0;
+    let (mut t, mut landed, mut rebound, mut fastest) = (0.0, false, 0.0 as Real, 0.0 as Real);
     while t < 2.0 - 1e-9 {
         t += 0.1;
-        run_until(&mut w, t);
+        while w.time < t - 1e-9 {
+            w.step((t - w.time) as Real)
+                .unwrap_or_else(|e| panic!("{e}"));
+            let bottom = bodies(&w).bodies[0].position.y - 0.08;
+            landed |= bottom < 0.02;
+            if landed {
+                rebound = rebound.max(bottom);
+            }
+            fastest = fastest.max(w.last_v_max);
+        }
         let b = &bodies(&w).bodies[0];
         println!(
-            "t {t:.1}: bottom {:.4} m, vy {:.3} m/s, steps {}, fastest particle {:.2} m/s",
+            "t {t:.1}: bottom {:.4} m, vy {:.3} m/s, steps {}, fastest particle {:.2} m/s (so far {fastest:.2}), highest since landing {rebound:.4} m",
             b.position.y - 0.08,
             b.velocity.y,
             w.steps,
@@ -519,6 +534,11 @@ fn a_box_of_density_ratio_10_sinks_and_rests_stably() {
         "at rest: {} m/s",
         b.velocity.length()
     );
+    assert!(
+        rebound < 0.05,
+        "the landing is inelastic: the bottom rose to {rebound} m after landing"
+    );
+    assert!(fastest < 100.0, "fastest particle {fastest} m/s");
     let mean_dt = w.time / w.steps as f64;
     assert!(mean_dt >= 1e-3, "mean step {mean_dt} s");
 }

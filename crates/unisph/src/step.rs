@@ -173,6 +173,9 @@ impl World {
             for f in &mut pl.filters {
                 f.filter(&ctx, p, &mut run);
             }
+            for c in &mut pl.couplings {
+                c.guard(&ctx, p, &mut run);
+            }
             let per = ctx.periodic;
             run.profile.time("integrate", || {
                 p.x.par_iter_mut()

@@ -68,6 +68,13 @@ pub trait PressureCoupling: Stage {
     /// This step's rows, after the fluid rows are built.
     fn build(&mut self, b: &CouplingBuild);
 
+    /// Add to `diagonal` (one entry per fluid row, zero on entry) what this phase's response
+    /// adds to the fluid rows' relaxed-Jacobi diagonal. A phase whose samples move with the
+    /// fluid's unknowns couples every fluid row next to one body: the rows all push it at once,
+    /// so a Jacobi step that counts only its own row overshoots that body's motion. Called after
+    /// `build`; phases whose samples do not move add nothing.
+    fn fluid_diagonal(&self, _b: &CouplingBuild, _diagonal: &mut [Real]) {}
+
     /// Start solve `solve` of a step of `dt` (0 in the divergence solve, which runs before Δt is
     /// chosen): its rows' sources from `fluid.v`, their unknowns from `warm` × the last solution
     /// (q = p Δt²), written into `samples.q` per boundary sample. A phase whose samples move
@@ -98,6 +105,11 @@ pub trait PressureCoupling: Stage {
     /// The solve ended, after `iterations` sweeps: keep the solution for the next warm start and
     /// clear what it wrote into `samples`.
     fn end(&mut self, dt: Real, iterations: u32, samples: &mut BoundaryPressure);
+
+    /// After the pressure solve and the filters, before positions move: act on the fluid's
+    /// velocities and positions directly (the rigid bodies put back the particles that crossed
+    /// their sample layer).
+    fn guard(&mut self, _ctx: &StepContext, _p: &mut Particles, _run: &mut StageRun) {}
 
     /// Whether it wants the forces the fluid exerts on the boundary samples (a moving body).
     fn takes_forces(&self) -> bool {

@@ -259,6 +259,19 @@ impl PressureSystem {
         for c in couplings.iter_mut() {
             c.build(&build);
         }
+        if !b.has_moving() {
+            return;
+        }
+        let mut extra = vec![0.0; p.len()];
+        for c in couplings.iter() {
+            c.fluid_diagonal(&build, &mut extra);
+        }
+        for (inv, &e) in self.inv_diag.iter_mut().zip(&extra) {
+            if e > 0.0 {
+                let own = if *inv > 0.0 { 1.0 / *inv } else { 0.0 };
+                *inv = 1.0 / (own + e);
+            }
+        }
     }
 
     /// D_i(v) = v_i·g_i − Σ_j v_j·V_j ∇W_ij: the rate of change of ρ̃_i (1/s), less

@@ -68,6 +68,19 @@ pub const RIGID_CONTACTS: CountSpec = CountSpec {
     noun: "body samples touching another body or a wall",
 };
 
+/// Fluid particles found inside a body and put back out (`PressureCoupling::guard`).
+pub const RIGID_PUT_BACK: CountSpec = CountSpec {
+    key: "rigid_put_back",
+    label: "rigid penetration guard",
+    noun: "fluid particles put back out of bodies",
+};
+
+/// How far behind the face of its nearest sample (in spacings) a fluid particle counts as inside
+/// the body. Under pressure a particle sits in the gap between four samples of a face, at the
+/// face's level (0.01 d behind it where a box of density 10000 pressed water against the floor);
+/// one that has crossed the layer is further in.
+const INSIDE_DEPTH: Real = 0.25;
+
 /// Largest mean compression of the contact rows after the density solve (METHODS.md §11: η_R,
 /// SPlisHSPlasH PR #285's `maxDensityDeviation`).
 pub const CONTACT_TOLERANCE: Real = 1e-3;
@@ -616,7 +629,7 @@ impl Stage for RigidBodies {
     }
 
     fn counts(&self) -> &'static [CountSpec] {
-        &[RIGID_CONTACTS]
+        &[RIGID_CONTACTS, RIGID_PUT_BACK]
     }
 
     /// No sample moves by more than the CFL fraction of a spacing per step (thin walls of one
@@ -636,6 +649,78 @@ impl PressureCoupling for RigidBodies {
     fn build(&mut self, b: &CouplingBuild) {
         self.prepare(b.ctx.kernel, b.ctx.support, b.ctx.gravity, b.ctx.boundary);
         self.transpose_fluid(b);
+    }
+
+    /// Fluid row i moves body B through u_iB = Σ_b V_b ∇W_ib and c_iB = Σ_b (x_b − c) × V_b ∇W_ib
+    /// over B's samples, and B's motion changes row f's residual by
+    /// A_fi = V_i (u_f·u_i / M + c_f·I⁻¹ c_i). Every row next to B pushes it, so the Jacobi
+    /// diagonal gets this block's absolute row sum Σ_i |A_fi| (L1 Jacobi), bounded per axis of
+    /// the body frame: Σ_k |u_fk| Σ_i V_i |u_ik| / M + Σ_kl |c_fk| |I⁻¹|_kl Σ_i V_i |c_il|. It
+    /// cannot overshoot the body then (L1 ⪰ A). Only its own row's share (a heavy body's
+    /// small one, or none) left the rows between a body and a wall, whose own diagonal is
+    /// near zero, pushing it out with the full correction of each of them: a box of density
+    /// 10000 landing on the floor bounced back higher than it fell from.
+    fn fluid_diagonal(&self, b: &CouplingBuild, diagonal: &mut [Real]) {
+        let (fb, p, per) = (b.ctx.boundary_neighbors, b.particles, b.ctx.periodic);
+        let n = self.local.len();
+        if n == 0 {
+            return;
+        }
+        let (first, end) = (self.first as u32, (self.first + n) as u32);
+        let frames: Vec<Mat3> = self
+            .bodies
+            .iter()
+            .map(|body| Mat3::from_quat(body.orientation.conjugate()))
+            .collect();
+        // Per fluid row next to a body: the body, |u| and |c| in its frame (the rows of one
+        // particle come in body order, so a particle next to two bodies gives two entries).
+        let entries: Vec<(u32, u32, Vec3, Vec3)> = (0..p.len())
+            .into_par_iter()
+            .with_min_len(crate::parallel::CHUNK)
+            .flat_map_iter(|i| {
+                let s0 = fb.offsets[i] as usize;
+                let mut out: Vec<(u32, u32, Vec3, Vec3)> = Vec::new();
+                for (slot, &bj) in fb.of(i).iter().enumerate() {
+                    if bj < first || bj >= end {
+                        continue;
+                    }
+                    let s = (bj - first) as usize;
+                    let body = self.body_of[s];
+                    if self.motion[body as usize].inv_mass == 0.0 {
+                        continue;
+                    }
+                    let g = per.delta(p.x[i], self.x[s]) * (self.volume[s] * b.pair_dw[s0 + slot]);
+                    let (u, c) = (g, self.lever[s].cross(g));
+                    match out.iter_mut().find(|e| e.1 == body) {
+                        Some(e) => {
+                            e.2 += u;
+                            e.3 += c;
+                        }
+                        None => out.push((i as u32, body, u, c)),
+                    }
+                }
+                out.into_iter().map(|(i, body, u, c)| {
+                    let r = frames[body as usize];
+                    (i, body, (r * u).abs(), (r * c).abs())
+                })
+            })
+            .collect();
+        let mut sums = vec![(Vec3::ZERO, Vec3::ZERO); self.bodies.len()];
+        for &(i, body, u, c) in &entries {
+            let v = p.rest_volume[i as usize];
+            sums[body as usize].0 += u * v;
+            sums[body as usize].1 += c * v;
+        }
+        for &(i, body, u, c) in &entries {
+            let (su, sc) = sums[body as usize];
+            let bd = &self.bodies[body as usize];
+            let inv_i = Mat3::from_cols(
+                bd.inv_inertia.x_axis.abs(),
+                bd.inv_inertia.y_axis.abs(),
+                bd.inv_inertia.z_axis.abs(),
+            );
+            diagonal[i as usize] += u.dot(su) / bd.mass + c.dot(inv_i * sc);
+        }
     }
 
     /// The bodies' velocities at the start of the solve (with gravity over Δt in the density
@@ -704,6 +789,80 @@ impl PressureCoupling for RigidBodies {
 
     fn end(&mut self, dt: Real, iterations: u32, _samples: &mut BoundaryPressure) {
         self.finish(dt, iterations);
+    }
+
+    /// A body's one layer of samples holds the fluid out by pressure alone, and a particle
+    /// pressed into a gap of the layer hard enough (squeezed between a box of density 10000 and
+    /// the floor) goes through: inside it meets nothing, crossed the box at 100 m/s and set the
+    /// step to 0.07 ms. So a fluid particle more than [`INSIDE_DEPTH`] spacings behind the face
+    /// of its nearest sample of a body is put back half a spacing in front of that face, with
+    /// the body's normal velocity there if it was moving further in (inelastic); the body takes
+    /// the opposite impulse, so momentum is kept. So is a particle that would get that far
+    /// behind the face within the step (to first order): the solve pushes a particle caught in
+    /// the gap of a box's bottom layer, on the floor, up into the box at 40-90 m/s. The corrections are computed per particle
+    /// and applied to the bodies in particle order: the result does not depend on the threads.
+    fn guard(
+        &mut self,
+        ctx: &crate::stage::StepContext,
+        p: &mut crate::particles::Particles,
+        run: &mut StageRun,
+    ) {
+        let n = self.local.len();
+        if n == 0 {
+            return;
+        }
+        let (fb, d) = (ctx.boundary_neighbors, ctx.spacing);
+        let (first, end) = (self.first as u32, (self.first + n) as u32);
+        let this = &*self;
+        // Per particle put back: (particle, body, its new position, its new velocity).
+        let moves: Vec<(u32, u32, Vec3, Vec3)> = (0..p.len())
+            .into_par_iter()
+            .with_min_len(crate::parallel::CHUNK)
+            .filter_map(|i| {
+                let x = p.x[i];
+                let nearest = fb
+                    .of(i)
+                    .iter()
+                    .filter(|&&bj| bj >= first && bj < end)
+                    .map(|&bj| {
+                        let s = (bj - first) as usize;
+                        (s, this.position_of(s))
+                    })
+                    .min_by(|a, b| {
+                        (x - a.1)
+                            .length_squared()
+                            .total_cmp(&(x - b.1).length_squared())
+                    })?;
+                let (s, xs) = nearest;
+                let body = &this.bodies[this.body_of[s] as usize];
+                let normal = body.orientation * this.local_normal[s];
+                let depth = -(x - xs).dot(normal);
+                let velocity_at =
+                    |y: Vec3| body.velocity + body.angular_velocity.cross(y - body.position);
+                // Its depth now, and at the end of the step to first order in Δt.
+                let ahead = depth - ctx.dt * (p.v[i] - velocity_at(x)).dot(normal);
+                if depth.max(ahead) <= INSIDE_DEPTH * d {
+                    return None;
+                }
+                let to = x + normal * (depth + 0.5 * d);
+                let into = (p.v[i] - velocity_at(to)).dot(normal).min(0.0);
+                Some((i as u32, this.body_of[s], to, p.v[i] - normal * into))
+            })
+            .collect();
+        for &(i, b, to, v) in &moves {
+            let i = i as usize;
+            let body = &mut self.bodies[b as usize];
+            if !body.kinematic {
+                let impulse = (v - p.v[i]) * p.mass[i];
+                let lever = to - body.position;
+                let inv_inertia = body.inv_inertia_world();
+                body.velocity -= impulse / body.mass;
+                body.angular_velocity -= inv_inertia * lever.cross(impulse);
+            }
+            p.x[i] = to;
+            p.v[i] = v;
+        }
+        run.stats.count(&RIGID_PUT_BACK, moves.len() as u32);
     }
 
     /// Under an explicit pressure solver the bodies take the fluid's pressure force on their
