@@ -6,7 +6,7 @@
 //! (`neighbors`), and every pair vector x_i − x_j is taken to the nearest image (`delta`). A length
 //! of at least twice the support radius makes that image unique.
 
-use crate::{Real, Vec3};
+use crate::{Real, Vec3, Vec3A};
 
 /// Which axes wrap, and where.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -128,6 +128,10 @@ impl Periodic {
 /// once for open domains ([`Open`], a plain subtraction) and once for periodic ones.
 pub trait PairVector: Copy + Sync {
     fn delta(&self, a: Vec3, b: Vec3) -> Vec3;
+    /// As `delta`, on 16-byte aligned vectors.
+    fn delta_a(&self, a: Vec3A, b: Vec3A) -> Vec3A {
+        Vec3A::from(self.delta(Vec3::from(a), Vec3::from(b)))
+    }
 }
 
 /// No periodic axis: x_i − x_j as it is.
@@ -137,6 +141,10 @@ pub struct Open;
 impl PairVector for Open {
     #[inline(always)]
     fn delta(&self, a: Vec3, b: Vec3) -> Vec3 {
+        a - b
+    }
+    #[inline(always)]
+    fn delta_a(&self, a: Vec3A, b: Vec3A) -> Vec3A {
         a - b
     }
 }

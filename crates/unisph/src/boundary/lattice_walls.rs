@@ -17,12 +17,15 @@
 use rayon::prelude::*;
 
 use crate::parallel::CHUNK;
-use crate::periodic::Periodic;
-use crate::pressure::coupling::{CouplingBuild, FluidView, LinearRows, PressureCoupling, Solve};
+use crate::periodic::{PairVector, Periodic};
+use crate::pressure::coupling::{
+    CouplingBuild, FluidVelocity, FluidView, LinearRows, PressureCoupling, Solve,
+};
 use crate::pressure::jacobi::JacobiSettings;
 use crate::pressure::system::BoundaryPressure;
+use crate::pressure::system::Velocity;
 use crate::stage::Stage;
-use crate::{Real, Vec3};
+use crate::{Real, Vec3, Vec3A};
 
 /// The rows of the lattice wall samples next to fluid, their transposed pair lists and unknowns.
 #[derive(Default, Clone)]
@@ -54,15 +57,24 @@ impl LatticeWalls {
 
     /// D_b(v) = Σ_f V_f v_f·∇W_fb, the rate of change of ρ̃_b (walls at rest).
     #[inline(always)]
-    fn divergence_of(&self, per: &Periodic, xf: &[Vec3], v: &[Vec3], r: usize) -> Real {
+    fn divergence_of<V: Velocity>(&self, per: &Periodic, xf: &[Vec3A], v: &[V], r: usize) -> Real {
         let (s, e) = (self.offsets[r] as usize, self.offsets[r + 1] as usize);
-        let xb = self.x[r];
+        let xb = Vec3A::from(self.x[r]);
         let mut d = 0.0;
         for (&sc, &f) in self.grad[s..e].iter().zip(&self.fluid[s..e]) {
             let f = f as usize;
-            d += v[f].dot(per.delta(xf[f], xb)) * sc;
+            d += v[f].into().dot(per.delta_a(xf[f], xb)) * sc;
         }
         d
+    }
+
+    /// D_b of the velocities `fluid` carries.
+    #[inline(always)]
+    fn divergence_in(&self, fluid: &FluidView, r: usize) -> Real {
+        match fluid.v {
+            FluidVelocity::Particles(v) => self.divergence_of(fluid.periodic, fluid.x, v, r),
+            FluidVelocity::Solver(v) => self.divergence_of(fluid.periodic, fluid.x, v, r),
+        }
     }
 
     fn scatter(&self, sample_q: &mut [Real]) {
@@ -211,11 +223,7 @@ impl PressureCoupling for LatticeWalls {
             .par_iter_mut()
             .with_min_len(CHUNK)
             .enumerate()
-            .for_each(|(r, s)| {
-                *s = 1.0
-                    - this.density[r]
-                    - dt * this.divergence_of(fluid.periodic, fluid.x, fluid.v, r)
-            });
+            .for_each(|(r, s)| *s = 1.0 - this.density[r] - dt * this.divergence_in(fluid, r));
         self.source = source;
         let scale = warm * dt * dt;
         for r in 0..self.len() {
@@ -248,8 +256,7 @@ impl PressureCoupling for LatticeWalls {
                         *o = 0.0;
                         continue;
                     }
-                    let res =
-                        this.source[r] - this.divergence_of(fluid.periodic, fluid.x, fluid.v, r);
+                    let res = this.source[r] - this.divergence_in(fluid, r);
                     e += (-res).max(0.0) as f64;
                     rows += 1;
                     *o = (this.q[r] - omega * res.min(0.0) * inv).max(0.0);
@@ -320,7 +327,7 @@ impl LinearRows for LatticeWalls {
             .enumerate()
             .for_each(|(r, o)| {
                 *o = if self.inv_diag[r] > 0.0 {
-                    self.divergence_of(fluid.periodic, fluid.x, fluid.v, r)
+                    self.divergence_in(fluid, r)
                 } else {
                     0.0
                 }
@@ -371,7 +378,7 @@ mod tests {
         let before: Vec<f64> = (0..walls.len()).map(|r| density(&p, r)).collect();
         let eps = 1e-4 / disp.iter().map(|a| a.length()).fold(0.0, Real::max);
         for (x, a) in p.x.iter_mut().zip(&disp) {
-            *x += *a * eps;
+            *x += Vec3::from(*a * eps);
         }
         let scale = rate.iter().map(|v| v.abs()).fold(0.0, Real::max) as f64;
         assert!(scale > 0.0);

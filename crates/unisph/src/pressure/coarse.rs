@@ -147,16 +147,17 @@ fn gather(
     }
     let (s, e) = (ff.offsets[k] as usize, ff.offsets[k + 1] as usize);
     let xk = sys.x[k];
-    for (&sc, &j) in sys.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
+    for (&code, &j) in sys.pair_grad[s..e].iter().zip(&ff.indices[s..e]) {
+        let sc = code as Real * sys.pair_step;
         let j = j as usize;
         if agg[j] == NONE {
             continue;
         }
-        let delta = if sys.periodic.any() {
-            sys.periodic.delta(xk, sys.x[j])
+        let delta = Vec3::from(if sys.periodic.any() {
+            sys.periodic.delta_a(xk, sys.x[j])
         } else {
-            Open.delta(xk, sys.x[j])
-        };
+            Open.delta_a(xk, sys.x[j])
+        });
         add(agg[j], delta * (-sc * inv_rho0));
     }
     (sys.volume[k] / inv_rho0) as f64

@@ -23,7 +23,7 @@ use crate::periodic::Periodic;
 use crate::pressure::jacobi::JacobiSettings;
 use crate::pressure::system::BoundaryPressure;
 use crate::stage::{Stage, StageRun, StepContext};
-use crate::{Real, Vec3};
+use crate::{Real, Vec3, Vec3A};
 
 /// The coupled phases of a world.
 pub type Couplings = Vec<Box<dyn PressureCoupling>>;
@@ -40,9 +40,16 @@ pub struct CouplingBuild<'a> {
 /// field (the predicted velocities when a solve begins, the pressure accelerations G q after a
 /// sweep).
 pub struct FluidView<'a> {
-    pub x: &'a [Vec3],
-    pub v: &'a [Vec3],
+    pub x: &'a [Vec3A],
+    pub v: FluidVelocity<'a>,
     pub periodic: &'a Periodic,
+}
+
+/// The velocity field of a [`FluidView`]: the particles' own, or the solver's G q.
+#[derive(Clone, Copy)]
+pub enum FluidVelocity<'a> {
+    Particles(&'a [Vec3]),
+    Solver(&'a [Vec3A]),
 }
 
 /// What a coupled phase reads when the step ends.

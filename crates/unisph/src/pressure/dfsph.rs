@@ -18,7 +18,7 @@ use crate::pressure::{
 };
 use crate::report::{ErrorKind, ReportSpec};
 use crate::stage::{Stage, StageRun, StepContext};
-use crate::Real;
+use crate::{Real, Vec3};
 
 /// The parameters, as scenes give them.
 const PARAMS: &[Param] = &[
@@ -354,7 +354,7 @@ impl Dfsph {
         p.v.par_iter_mut()
             .with_min_len(CHUNK)
             .zip(sys.accel.par_iter())
-            .for_each(|(v, a)| *v += *a);
+            .for_each(|(v, a)| *v += Vec3::from(*a));
         self.divergence_warm_start = q;
         sys.unknown = previous;
         report

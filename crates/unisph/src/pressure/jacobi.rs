@@ -6,7 +6,7 @@ use rayon::prelude::*;
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
-use crate::pressure::coupling::{Couplings, FluidView, Solve};
+use crate::pressure::coupling::{Couplings, FluidVelocity, FluidView, Solve};
 use crate::pressure::krylov::Solver;
 use crate::pressure::system::PressureSystem;
 use crate::report::SolveReport;
@@ -95,7 +95,7 @@ impl PressureSystem {
             self.gradient(ff, fb, q);
             let fluid = FluidView {
                 x: &self.x,
-                v: &self.accel,
+                v: FluidVelocity::Solver(&self.accel),
                 periodic: &self.periodic,
             };
             for c in active(couplings, &self.coupled) {
@@ -193,7 +193,7 @@ impl PressureSystem {
     ) {
         let fluid = FluidView {
             x: &self.x,
-            v,
+            v: FluidVelocity::Particles(v),
             periodic: &self.periodic,
         };
         self.coupled.clear();
@@ -323,7 +323,7 @@ pub fn correct_density(
     p.v.par_iter_mut()
         .with_min_len(CHUNK)
         .zip(sys.accel.par_iter())
-        .for_each(|(v, a)| *v += *a * inv_dt);
+        .for_each(|(v, a)| *v += Vec3::from(*a * inv_dt));
     pressure
         .par_iter_mut()
         .with_min_len(CHUNK)

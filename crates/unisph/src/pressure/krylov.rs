@@ -51,7 +51,7 @@ use rayon::prelude::*;
 
 use crate::neighbors::NeighborList;
 use crate::parallel::CHUNK;
-use crate::pressure::coupling::{Couplings, FluidView, LinearRows};
+use crate::pressure::coupling::{Couplings, FluidVelocity, FluidView, LinearRows};
 use crate::pressure::jacobi::JacobiSettings;
 use crate::pressure::system::PressureSystem;
 use crate::report::SolveReport;
@@ -472,7 +472,7 @@ impl PressureSystem {
             .for_each(|(i, o)| *o = this.divergence_of(ff, &this.accel, i));
         let fluid = FluidView {
             x: &self.x,
-            v: &self.accel,
+            v: FluidVelocity::Solver(&self.accel),
             periodic: &self.periodic,
         };
         each_linear(couplings, &self.coupled, |k, rows| {

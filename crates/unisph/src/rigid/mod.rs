@@ -428,7 +428,7 @@ impl RigidBodies {
         let mut j = Vec3::ZERO;
         for (&g, &f) in self.fluid_grad[a..e].iter().zip(&self.fluid[a..e]) {
             let f = f as usize;
-            j += fluid.periodic.delta(fluid.x[f], xs) * (q[f] * g);
+            j += fluid.periodic.delta(Vec3::from(fluid.x[f]), xs) * (q[f] * g);
         }
         j
     }
