@@ -485,8 +485,6 @@ fn an_elastic_ball_bounces_off_a_rigid_block_without_interpenetration() {
 // spacing of the floor it rises at most 5 cm (a free bounce at 1.7 m/s would reach 14 cm), and no
 // fluid particle is faster than 100 m/s at any step (all of the box's kinetic energy in one
 // particle would give 120 m/s; the water squeezed from under the box jets out at 30-50 m/s).
-// Before the pressure solve counted the body's share of the fluid rows' diagonal and bounded the
-// compression a step removes, the box bounced back 30 cm and single particles reached 990 m/s.
 #[test]
 fn a_box_of_density_ratio_10_sinks_and_rests_stably() {
     let mut w = common::scene(

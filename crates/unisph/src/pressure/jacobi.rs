@@ -236,12 +236,11 @@ impl PressureSystem {
 }
 
 /// The most compression 1 − ρ̃ that one step's density solve removes: Δt/τ with τ = √(d/|g|),
-/// the time scale of a particle falling through its spacing (unbounded without gravity). The
-/// velocity that removing a compression ε creates is about ε d/Δt, so it stays below about
-/// √(|g| d) however small the step. A particle pinned between a wall and a box of density 10000
-/// resting on it stayed 2-7 % compressed, and with the full correction each step pushed the box
-/// up by ~1 m/s per step of 0.1 ms; the box flew back higher than it fell from. At the gravity
-/// limit's step (`pressure::gravity_limit`) the bound is 12 %, far above what a step leaves.
+/// the time scale of a particle falling through its spacing (unbounded without gravity).
+/// Removing a compression ε creates a velocity of about ε d/Δt, so it stays below about √(|g| d)
+/// however small the step: a compression the solve cannot undo (water pinned between a wall and
+/// a heavy body) is not pushed out at d/Δt. At the gravity limit's step
+/// (`pressure::gravity_limit`) the bound is 12 %, far above what a step leaves.
 fn compression_per_step(ctx: &StepContext) -> Real {
     let g = ctx.gravity.length();
     if g > 0.0 {

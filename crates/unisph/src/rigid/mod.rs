@@ -25,7 +25,9 @@
 //!
 //! After the density solve, Coulomb friction acts at each contact sample from its normal impulse,
 //! capped so that it cannot reverse the sliding in one step; then the bodies move (semi-implicit
-//! Euler, the orientation by the quaternion rate ½ ω q, normalised).
+//! Euler, the orientation by the quaternion rate ½ ω q, normalised). Before positions move, fluid
+//! particles that crossed a body's sample layer are put back in front of it
+//! (`PressureCoupling::guard`).
 //!
 //! Two defects of SPlisHSPlasH's PR #285 are avoided (METHODS.md §11): the friction cap's lever
 //! arm is x_r − c, not x_r; and the fluid's own pressure acceleration is not counted again in the
@@ -656,10 +658,8 @@ impl PressureCoupling for RigidBodies {
     /// A_fi = V_i (u_f·u_i / M + c_f·I⁻¹ c_i). Every row next to B pushes it, so the Jacobi
     /// diagonal gets this block's absolute row sum Σ_i |A_fi| (L1 Jacobi), bounded per axis of
     /// the body frame: Σ_k |u_fk| Σ_i V_i |u_ik| / M + Σ_kl |c_fk| |I⁻¹|_kl Σ_i V_i |c_il|. It
-    /// cannot overshoot the body then (L1 ⪰ A). Only its own row's share (a heavy body's
-    /// small one, or none) left the rows between a body and a wall, whose own diagonal is
-    /// near zero, pushing it out with the full correction of each of them: a box of density
-    /// 10000 landing on the floor bounced back higher than it fell from.
+    /// cannot overshoot the body then (L1 ⪰ A): rows between a body and a wall, whose own
+    /// diagonal is near zero, would otherwise each push the body with the full correction.
     fn fluid_diagonal(&self, b: &CouplingBuild, diagonal: &mut [Real]) {
         let (fb, p, per) = (b.ctx.boundary_neighbors, b.particles, b.ctx.periodic);
         let n = self.local.len();
@@ -791,16 +791,14 @@ impl PressureCoupling for RigidBodies {
         self.finish(dt, iterations);
     }
 
-    /// A body's one layer of samples holds the fluid out by pressure alone, and a particle
-    /// pressed into a gap of the layer hard enough (squeezed between a box of density 10000 and
-    /// the floor) goes through: inside it meets nothing, crossed the box at 100 m/s and set the
-    /// step to 0.07 ms. So a fluid particle more than [`INSIDE_DEPTH`] spacings behind the face
-    /// of its nearest sample of a body is put back half a spacing in front of that face, with
-    /// the body's normal velocity there if it was moving further in (inelastic); the body takes
-    /// the opposite impulse, so momentum is kept. So is a particle that would get that far
-    /// behind the face within the step (to first order): the solve pushes a particle caught in
-    /// the gap of a box's bottom layer, on the floor, up into the box at 40-90 m/s. The corrections are computed per particle
-    /// and applied to the bodies in particle order: the result does not depend on the threads.
+    /// A body's one layer of samples holds the fluid out by pressure alone, so a particle
+    /// pressed hard into a gap of the layer goes through, and inside nothing acts on it. A
+    /// fluid particle more than [`INSIDE_DEPTH`] spacings behind the face of its nearest sample
+    /// of a body, now or at the end of the step to first order in Δt, is put back half a
+    /// spacing in front of that face, with the body's normal velocity there if it was moving
+    /// further in (inelastic); the body takes the opposite impulse, so momentum is kept. The
+    /// corrections are computed per particle and applied to the bodies in particle order: the
+    /// result does not depend on the threads.
     fn guard(
         &mut self,
         ctx: &crate::stage::StepContext,
