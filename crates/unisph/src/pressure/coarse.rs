@@ -48,6 +48,10 @@ pub struct Coarse {
 /// aggregates.
 const PIECE: usize = CHUNK;
 
+/// Pieces summed before they are added to E: held all at once, the pieces of a 240 000-particle
+/// dam break took 7 MB, 5 % of its peak memory.
+const PIECES_HELD: usize = 64;
+
 /// One piece's sums: the aggregates it touched, E's 27 slots around each, pairs across a
 /// periodic seam apart.
 #[derive(Default)]
@@ -253,74 +257,76 @@ impl Coarse {
         };
         // Each piece of rows sums its particles' terms over the aggregates it touches, in
         // parallel; the pieces are then added in order (the sums do not depend on the thread
-        // count).
+        // count), a batch at a time, so that only one batch of pieces is held.
         let agg = &self.agg;
-        let pieces: Vec<Piece> = (0..n.div_ceil(PIECE))
-            .into_par_iter()
-            .map_init(
-                || vec![NONE; m],
-                |at, p| {
-                    let mut piece = Piece::default();
-                    let mut spill: Vec<(u32, Vec3)> = Vec::new();
-                    let mut local: Vec<usize> = Vec::with_capacity(ROOM);
-                    for k in p * PIECE..((p + 1) * PIECE).min(n) {
-                        let mut room = Room::default();
-                        let mass = gather(sys, ff, agg, k, |a, v| room.add(a, v));
-                        let entries = if room.full {
-                            spill.clear();
-                            gather(sys, ff, agg, k, |a, v| {
-                                match spill.iter_mut().find(|e| e.0 == a) {
-                                    Some(e) => e.1 += v,
-                                    None => spill.push((a, v)),
-                                }
-                            });
-                            &spill[..]
-                        } else {
-                            &room.entries[..room.len]
-                        };
-                        local.clear();
-                        local.extend(entries.iter().map(|&(a, _)| piece.index(a, at)));
-                        // E is symmetric: each pair of the particle's aggregates once.
-                        for (x, &(a, va)) in entries.iter().enumerate() {
-                            for (y, &(b, vb)) in entries.iter().enumerate().skip(x) {
-                                let v = mass * va.dot(vb) as f64;
-                                match slot(cells[a as usize], cells[b as usize]) {
-                                    Some(s) => {
-                                        piece.near[local[x]][s] += v;
-                                        if y != x {
-                                            piece.near[local[y]][26 - s] += v;
-                                        }
+        let mut near = vec![[0.0f64; 27]; m];
+        let mut far: std::collections::BTreeMap<(u32, u32), f64> = Default::default();
+        let count = n.div_ceil(PIECE);
+        for batch in (0..count).step_by(PIECES_HELD) {
+            let pieces: Vec<Piece> = (batch..(batch + PIECES_HELD).min(count))
+                .into_par_iter()
+                .map_init(
+                    || vec![NONE; m],
+                    |at, p| {
+                        let mut piece = Piece::default();
+                        let mut spill: Vec<(u32, Vec3)> = Vec::new();
+                        let mut local: Vec<usize> = Vec::with_capacity(ROOM);
+                        for k in p * PIECE..((p + 1) * PIECE).min(n) {
+                            let mut room = Room::default();
+                            let mass = gather(sys, ff, agg, k, |a, v| room.add(a, v));
+                            let entries = if room.full {
+                                spill.clear();
+                                gather(sys, ff, agg, k, |a, v| {
+                                    match spill.iter_mut().find(|e| e.0 == a) {
+                                        Some(e) => e.1 += v,
+                                        None => spill.push((a, v)),
                                     }
-                                    None => {
-                                        piece.far.push(((a, b), v));
-                                        if y != x {
-                                            piece.far.push(((b, a), v));
+                                });
+                                &spill[..]
+                            } else {
+                                &room.entries[..room.len]
+                            };
+                            local.clear();
+                            local.extend(entries.iter().map(|&(a, _)| piece.index(a, at)));
+                            // E is symmetric: each pair of the particle's aggregates once.
+                            for (x, &(a, va)) in entries.iter().enumerate() {
+                                for (y, &(b, vb)) in entries.iter().enumerate().skip(x) {
+                                    let v = mass * va.dot(vb) as f64;
+                                    match slot(cells[a as usize], cells[b as usize]) {
+                                        Some(s) => {
+                                            piece.near[local[x]][s] += v;
+                                            if y != x {
+                                                piece.near[local[y]][26 - s] += v;
+                                            }
+                                        }
+                                        None => {
+                                            piece.far.push(((a, b), v));
+                                            if y != x {
+                                                piece.far.push(((b, a), v));
+                                            }
                                         }
                                     }
                                 }
                             }
                         }
+                        for &a in &piece.aggs {
+                            at[a as usize] = NONE;
+                        }
+                        piece
+                    },
+                )
+                .collect();
+            for piece in &pieces {
+                for (&a, sums) in piece.aggs.iter().zip(&piece.near) {
+                    for (t, &v) in near[a as usize].iter_mut().zip(sums) {
+                        *t += v;
                     }
-                    for &a in &piece.aggs {
-                        at[a as usize] = NONE;
-                    }
-                    piece
-                },
-            )
-            .collect();
-        let mut near = vec![[0.0f64; 27]; m];
-        let mut far: std::collections::BTreeMap<(u32, u32), f64> = Default::default();
-        for piece in &pieces {
-            for (&a, sums) in piece.aggs.iter().zip(&piece.near) {
-                for (t, &v) in near[a as usize].iter_mut().zip(sums) {
-                    *t += v;
+                }
+                for &(key, v) in &piece.far {
+                    *far.entry(key).or_default() += v;
                 }
             }
-            for &(key, v) in &piece.far {
-                *far.entry(key).or_default() += v;
-            }
         }
-        drop(pieces);
         let mut rows: Vec<Vec<(u32, f64)>> = vec![Vec::new(); m];
         for (a, row) in rows.iter_mut().enumerate() {
             let c = cells[a];
