@@ -11,6 +11,7 @@ pub mod checkpoint;
 pub mod contact;
 pub mod elasticity;
 pub mod error;
+pub mod ferro;
 pub mod field;
 pub mod granular;
 pub mod gravity;
