@@ -19,6 +19,7 @@
 //! against.
 
 pub mod kelvin;
+pub mod tree;
 
 use rayon::prelude::*;
 
@@ -109,8 +110,9 @@ fn dot(a: &[DVec3], b: &[DVec3]) -> f64 {
     parts.iter().sum()
 }
 
-/// (K m)_i = Σ_j K(x_i − x_j) m_j over every particle j (direct sum, j in order).
-fn apply_kernel(x: &[DVec3], m: &[DVec3], ht: f64, out: &mut [DVec3]) {
+/// (K m)_i = Σ_j K(x_i − x_j) m_j over every particle j: the direct O(N²) sum, j in order (the
+/// reference of [`tree`]).
+pub fn direct_field(x: &[DVec3], m: &[DVec3], ht: f64, out: &mut [DVec3]) {
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
         let mut sum = DVec3::ZERO;
         for (&xj, &mj) in x.iter().zip(m) {
@@ -130,6 +132,8 @@ pub struct Settings {
     /// CG stops at this residual relative to |H_ext| over the magnetic particles.
     pub tolerance: f64,
     pub max_iterations: u32,
+    /// K m by the octree of [`tree`] with this opening parameter θ; None: the direct sum.
+    pub opening: Option<f64>,
 }
 
 /// Magnetise particles at `x` with volumes `volume` (m³) and susceptibilities `chi` (0: not
@@ -180,9 +184,14 @@ pub fn magnetise(
             .collect(),
     };
     // A m = m/Γ − K m on the magnetic rows.
+    let tree = settings.opening.map(|_| tree::Tree::new(x));
+    let kernel = |v: &[DVec3], out: &mut [DVec3]| match (&tree, settings.opening) {
+        (Some(t), Some(opening)) => out.copy_from_slice(&t.field(v, ht, opening)),
+        _ => direct_field(x, v, ht, out),
+    };
     let mut km = vec![DVec3::ZERO; n];
     let apply = |v: &[DVec3], km: &mut [DVec3], out: &mut [DVec3]| {
-        apply_kernel(x, v, ht, km);
+        kernel(v, km);
         out.par_iter_mut().enumerate().for_each(|(i, o)| {
             *o = if on(i) {
                 v[i] * inv_gamma[i] - km[i]
@@ -230,7 +239,7 @@ pub fn magnetise(
             .for_each(|(d, &z)| *d = z + *d * beta);
     }
     // B̃ = H_ext + K m at every particle (magnetic or not).
-    apply_kernel(x, &m, ht, &mut km);
+    kernel(&m, &mut km);
     let induction = km.iter().zip(applied).map(|(&k, &h)| h + k).collect();
     Magnetisation {
         moment: m,
@@ -303,6 +312,7 @@ mod tests {
             smoothing,
             tolerance,
             max_iterations: 200,
+            opening: None,
         }
     }
 
@@ -326,7 +336,7 @@ mod tests {
     /// A lattice sphere of radius `cells` d in H₀ = 10⁴ A/m along y, h̃ = d, V = d³:
     /// (total moment, mean field over the inner half radius) over the exact values
     /// (4/3)πR³·3χ/(3+χ)·H₀ and 3H₀/(3+χ), R the radius of the sphere of the particles' volume.
-    fn sphere(chi: f64, cells: f64) -> (f64, f64, u32) {
+    fn sphere(chi: f64, cells: f64, opening: Option<f64>) -> (f64, f64, u32) {
         let d = 0.001;
         let x = lattice_sphere(d, cells * d);
         let n = x.len();
@@ -338,7 +348,10 @@ mod tests {
             &vec![chi; n],
             &vec![h0; n],
             None,
-            settings(d, 1e-6),
+            Settings {
+                opening,
+                ..settings(d, 1e-6)
+            },
         );
         let v_total = n as f64 * d * d * d;
         let exact_moment = v_total * 3.0 * chi / (3.0 + chi) * h0.y;
@@ -363,7 +376,7 @@ mod tests {
     #[test]
     fn a_magnetised_sphere_carries_the_analytic_moment_and_interior_field() {
         for chi in [1.0, 3.0] {
-            let (moment, field, iterations) = sphere(chi, 10.0);
+            let (moment, field, iterations) = sphere(chi, 10.0, None);
             println!("χ {chi}: moment {moment:.4}, interior field {field:.4}, {iterations} CG iterations");
             assert!((moment - 1.0).abs() < 0.05, "χ {chi}: moment {moment}");
             assert!(
@@ -373,7 +386,25 @@ mod tests {
         }
     }
 
-    // The moments are the same bits on one thread and on two (sums in a fixed order).
+    // Solved with the octree's field at the default opening, the sphere's moment and interior
+    // field move by less than 0.2 % from the direct sum's.
+    #[test]
+    fn the_tree_magnetises_the_sphere_as_the_direct_sum_does() {
+        let (moment, field, _) = sphere(3.0, 8.0, None);
+        let (tree_moment, tree_field, iterations) = sphere(3.0, 8.0, Some(tree::DEFAULT_OPENING));
+        println!("direct {moment:.5} {field:.5}, tree {tree_moment:.5} {tree_field:.5} ({iterations} iterations)");
+        assert!(
+            (tree_moment / moment - 1.0).abs() < 2e-3,
+            "{tree_moment} vs {moment}"
+        );
+        assert!(
+            (tree_field / field - 1.0).abs() < 2e-3,
+            "{tree_field} vs {field}"
+        );
+    }
+
+    // The moments are the same bits on one thread and on two (sums in a fixed order), by the
+    // direct sum and by the tree.
     #[test]
     fn the_magnetisation_does_not_depend_on_the_thread_count() {
         let d = 0.001;
@@ -383,25 +414,30 @@ mod tests {
             .iter()
             .map(|p| DVec3::new(0.0, 1e4, 0.0) + *p * 1e5)
             .collect();
-        let run = |threads: usize| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| {
-                    magnetise(
-                        &x,
-                        &vec![d * d * d; n],
-                        &vec![2.0; n],
-                        &h,
-                        None,
-                        settings(d, 1e-8),
-                    )
-                })
-        };
-        let (one, two) = (run(1), run(2));
-        assert!(one.iterations > 3, "{} iterations", one.iterations);
-        assert_eq!(one.iterations, two.iterations);
-        assert!(one.moment.iter().zip(&two.moment).all(|(a, b)| a == b));
+        for opening in [None, Some(tree::DEFAULT_OPENING)] {
+            let run = |threads: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| {
+                        magnetise(
+                            &x,
+                            &vec![d * d * d; n],
+                            &vec![2.0; n],
+                            &h,
+                            None,
+                            Settings {
+                                opening,
+                                ..settings(d, 1e-8)
+                            },
+                        )
+                    })
+            };
+            let (one, two) = (run(1), run(2));
+            assert!(one.iterations > 3, "{} iterations", one.iterations);
+            assert_eq!(one.iterations, two.iterations);
+            assert!(one.moment.iter().zip(&two.moment).all(|(a, b)| a == b));
+        }
     }
 }
