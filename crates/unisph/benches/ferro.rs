@@ -1,6 +1,6 @@
-//! The field of N smooth magnets (issue 24): the octree at its default opening parameter
-//! (build and one evaluation) from 10⁴ to 2·10⁵ magnets, beside the direct O(N²) sum up to
-//! 2·10⁴. Magnets on a cubic lattice filling a ball, moments mostly along y.
+//! The field of N smooth magnets and the Kelvin forces between them (issue 24): the octree at
+//! its default opening parameter (build and one evaluation) from 10⁴ to 2·10⁵ magnets, beside
+//! the direct O(N²) field up to 2·10⁴. Magnets on a cubic lattice filling a ball, moments mostly along y.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
@@ -38,6 +38,9 @@ fn bench(c: &mut Criterion) {
         group.throughput(Throughput::Elements(x.len() as u64));
         group.bench_with_input(BenchmarkId::new("tree", n), &n, |b, _| {
             b.iter(|| tree::Tree::new(&x).field(&m, d, tree::DEFAULT_OPENING))
+        });
+        group.bench_with_input(BenchmarkId::new("tree force", n), &n, |b, _| {
+            b.iter(|| tree::Tree::new(&x).forces(&m, d, tree::DEFAULT_OPENING))
         });
         if n <= 20_000 {
             let mut out = vec![DVec3::ZERO; x.len()];

@@ -15,8 +15,10 @@
 //! a dense system that is symmetric (K(r) = K(−r) = K(r)ᵀ) and positive definite: the spectrum
 //! of Γ K lies in [0, χ/(1 + χ)), as the continuum operator's does. So plain CG with the
 //! diagonal 1/Γ_i − ⅔ W(0) as preconditioner solves it, where the author minimised the residual's
-//! square by nonlinear CG. Here K m is the direct O(N²) sum: the reference a tree method is checked
-//! against.
+//! square by nonlinear CG. K m is either the direct O(N²) sum (the reference) or the octree of
+//! [`tree`]; the forces between the magnets are [`kelvin`]'s, by the same two sums.
+//!
+//! Not yet a stage: no scene reaches this module (issue 24).
 
 pub mod kelvin;
 pub mod tree;

@@ -22,8 +22,11 @@ use super::field_of;
 /// Most magnets in a leaf.
 const LEAF: usize = 16;
 
-/// The opening parameter θ a scene gets by default.
-pub const DEFAULT_OPENING: f64 = 0.5;
+/// The opening parameter θ a scene gets by default. RMS relative error from the direct sums
+/// and time on a 20 000-magnet blob (this file's test, 2 threads): θ = 0.5: field 9.2e-4
+/// (0.19 s), force 2.9e-3 (0.43 s); 0.6: 1.5e-3 (0.15 s), 5.0e-3 (0.39 s); 0.7: 2.5e-3
+/// (0.11 s), 9.7e-3 (0.27 s).
+pub const DEFAULT_OPENING: f64 = 0.6;
 
 /// A cube of the octree: its magnets are `order[start..end]`; children (if any) are
 /// `nodes[first..first + count]`.
@@ -161,32 +164,75 @@ impl Tree {
     /// (K m)_i at each of the tree's points: the smooth-magnet field of all moments `m`, with
     /// opening parameter `opening` and smoothing length `ht`.
     pub fn field(&self, m: &[DVec3], ht: f64, opening: f64) -> Vec<DVec3> {
+        self.walk(m, 2.0 * ht, opening, |x, _, far, sources| match far {
+            Some(c) => expansion(x, c),
+            None => sources
+                .filter(|&(_, mj)| mj != DVec3::ZERO)
+                .map(|(xj, mj)| field_of(x - xj, mj, ht))
+                .sum(),
+        })
+    }
+
+    /// The Kelvin force between the magnets of moments `m` on each of the tree's points: the
+    /// smooth magnets' pair force within reach of a cell, its first-order expansion beyond.
+    pub fn forces(&self, m: &[DVec3], ht: f64, opening: f64) -> Vec<DVec3> {
+        self.walk(m, 4.0 * ht, opening, |x, t, far, sources| {
+            if t == DVec3::ZERO {
+                return DVec3::ZERO;
+            }
+            match far {
+                Some(c) => force_expansion(x, c, t),
+                None => sources
+                    .filter(|&(_, s)| s != DVec3::ZERO)
+                    .map(|(xj, s)| super::kelvin::pair_force(x - xj, s, t, ht))
+                    .sum(),
+            }
+        })
+    }
+
+    /// For each target sum `visit` over the cells it takes whole, `visit(r, m_i, Some(moments),
+    /// ∅)` with r from the cell's centre, and over the leaves it opens, `visit(x_i, m_i, None,
+    /// the leaf's (x_j, m_j))` (the target itself included: its pair terms vanish). The targets
+    /// of one leaf walk the tree together: a cell is taken whole when no point of it lies within
+    /// `reach` of the leaf's cube and its side is below `opening` × the least distance from a
+    /// point of that cube to the cell's centre.
+    fn walk<F>(&self, m: &[DVec3], reach: f64, opening: f64, visit: F) -> Vec<DVec3>
+    where
+        F: Fn(DVec3, DVec3, Option<&Moments>, &mut dyn Iterator<Item = (DVec3, DVec3)>) -> DVec3
+            + Sync,
+    {
         let moments = self.moments(m);
-        let support = 2.0 * ht;
-        // Targets and leaf sources in tree order: neighbouring targets walk the same cells.
         let xs: Vec<DVec3> = self.order.iter().map(|&i| self.x[i as usize]).collect();
         let ms: Vec<DVec3> = self.order.iter().map(|&i| m[i as usize]).collect();
-        let sorted: Vec<DVec3> = xs
+        let leaves: Vec<&Node> = self.nodes.iter().filter(|n| n.count == 0).collect();
+        let sums: Vec<Vec<DVec3>> = leaves
             .par_iter()
-            .map_init(Vec::new, |stack, &x| {
-                let mut sum = DVec3::ZERO;
+            .map_init(Vec::new, |stack, leaf| {
+                let targets = leaf.start as usize..leaf.end as usize;
+                let mut sum = vec![DVec3::ZERO; targets.len()];
+                let radius = 0.5 * 3f64.sqrt() * leaf.side;
                 stack.clear();
                 stack.push(0u32);
-                while let Some(k) = stack.pop() {
-                    let node = &self.nodes[k as usize];
-                    let r = x - node.centre;
-                    // Distance from x to the nearest point of the cube.
-                    let gap = (r.abs() - DVec3::splat(0.5 * node.side))
+                while let Some(c) = stack.pop() {
+                    let node = &self.nodes[c as usize];
+                    let between = leaf.centre - node.centre;
+                    // Distance between the nearest points of the two cubes.
+                    let gap = (between.abs() - DVec3::splat(0.5 * (node.side + leaf.side)))
                         .max(DVec3::ZERO)
                         .length();
-                    if gap > support && node.side < opening * r.length() {
-                        sum += expansion(r, &moments[k as usize]);
+                    if gap > reach && node.side < opening * (between.length() - radius) {
+                        let cell = Some(&moments[c as usize]);
+                        for (s, k) in sum.iter_mut().zip(targets.clone()) {
+                            *s += visit(xs[k] - node.centre, ms[k], cell, &mut std::iter::empty());
+                        }
                     } else if node.count == 0 {
                         let range = node.start as usize..node.end as usize;
-                        for (&xj, &mj) in xs[range.clone()].iter().zip(&ms[range]) {
-                            if mj != DVec3::ZERO {
-                                sum += field_of(x - xj, mj, ht);
-                            }
+                        for (s, k) in sum.iter_mut().zip(targets.clone()) {
+                            let mut sources = xs[range.clone()]
+                                .iter()
+                                .copied()
+                                .zip(ms[range.clone()].iter().copied());
+                            *s += visit(xs[k], ms[k], None, &mut sources);
                         }
                     } else {
                         // Children pushed last-first: visited in index order.
@@ -196,6 +242,11 @@ impl Tree {
                 sum
             })
             .collect();
+        // Leaves hold the tree order's ranges in node order, not in range order.
+        let mut sorted = vec![DVec3::ZERO; xs.len()];
+        for (leaf, sum) in leaves.iter().zip(&sums) {
+            sorted[leaf.start as usize..leaf.end as usize].copy_from_slice(sum);
+        }
         let mut out = vec![DVec3::ZERO; self.x.len()];
         for (&i, &f) in self.order.iter().zip(&sorted) {
             out[i as usize] = f;
@@ -206,36 +257,73 @@ impl Tree {
 
 /// The field at r (from the cell's centre) of a cell's moments, to second order.
 fn expansion(r: DVec3, c: &Moments) -> DVec3 {
-    let k = 1.0 / (4.0 * std::f64::consts::PI);
     let r2 = r.length_squared();
-    let len = r2.sqrt();
-    let (r5, r7, r9) = (r2 * r2 * len, r2 * r2 * r2 * len, r2 * r2 * r2 * r2 * len);
+    let r5 = r2 * r2 * r2.sqrt();
     // g_ab M⁰_b.
     let order0 = (r * (3.0 * r.dot(c.m0)) - c.m0 * r2) / r5;
-    // g_abc M¹_bc.
-    let m1 = c.m1;
-    let trace1 = m1.x_axis.x + m1.y_axis.y + m1.z_axis.z;
-    let order1 = -(r * (15.0 * r.dot(m1 * r))
-        - (r * trace1 + m1.transpose() * r + m1 * r) * (3.0 * r2))
-        / r7;
-    // g_abcd M²_bcd (M²_b symmetric).
-    let m2 = &c.m2;
-    let t = DVec3::new(trace(&m2[0]), trace(&m2[1]), trace(&m2[2]));
-    let m2r = [m2[0] * r, m2[1] * r, m2[2] * r];
-    let s3 = r.x * r.dot(m2r[0]) + r.y * r.dot(m2r[1]) + r.z * r.dot(m2r[2]);
-    let w = m2r[0].x + m2r[1].y + m2r[2].z;
-    let v = m2r[0] * r.x + m2r[1] * r.y + m2r[2] * r.z;
-    let q = DVec3::new(r.dot(m2r[0]), r.dot(m2r[1]), r.dot(m2r[2]));
-    // p_a = Σ_b (M²_b)_ab: row a of M²_b, column b.
-    let p = DVec3::new(
-        m2[0].x_axis.x + m2[1].y_axis.x + m2[2].z_axis.x,
-        m2[0].x_axis.y + m2[1].y_axis.y + m2[2].z_axis.y,
-        m2[0].x_axis.z + m2[1].y_axis.z + m2[2].z_axis.z,
-    );
-    let order2 = (r * (105.0 * s3) - (r * (r.dot(t) + 2.0 * w) + v * 2.0 + q) * (15.0 * r2)
+    (order0 - third(r, &c.m1) + fourth(r, &c.m2) * 0.5) / (4.0 * std::f64::consts::PI)
+}
+
+/// The Kelvin force μ₀ ∇(t·B) at r on a magnet of moment `t` from a cell's moments, to second
+/// order: μ₀ (g_eab t_a M⁰_b − g_eabc t_a M¹_bc + ½ g_eabcd t_a M²_bcd).
+fn force_expansion(r: DVec3, c: &Moments, t: DVec3) -> DVec3 {
+    let outer = DMat3::from_cols(t * c.m0.x, t * c.m0.y, t * c.m0.z);
+    // g is symmetric, so M¹ enters symmetrised in (b, c).
+    let sym = (c.m1 + c.m1.transpose()) * 0.5;
+    let spread = [sym * t.x, sym * t.y, sym * t.z];
+    (third(r, &outer) - fourth(r, &spread) + fifth(r, t, &c.m2) * 0.5)
+        * (super::kelvin::MU0 / (4.0 * std::f64::consts::PI))
+}
+
+/// 4π g_abc M_bc with g = 1/(4π|r|): −[15 r_a (r·M r) − 3r² (r_a tr M + (Mᵀ r)_a + (M r)_a)]/r⁷.
+fn third(r: DVec3, m: &DMat3) -> DVec3 {
+    let r2 = r.length_squared();
+    let r7 = r2 * r2 * r2 * r2.sqrt();
+    -(r * (15.0 * r.dot(*m * r)) - (r * trace(m) + m.transpose() * r + *m * r) * (3.0 * r2)) / r7
+}
+
+/// 4π g_abcd M_bcd for M_b = `m[b]` symmetric:
+/// [105 r_a S − 15r² (r_a (r·t + 2w) + 2v_a + q_a) + 3r⁴ (t_a + 2p_a)]/r⁹ with S = Σ r_b r·M_b r,
+/// t_b = tr M_b, w = Σ_b (M_b r)_b, v = Σ_b r_b M_b r, q_a = r·M_a r, p_a = Σ_b (M_b)_ab.
+fn fourth(r: DVec3, m: &[DMat3; 3]) -> DVec3 {
+    let r2 = r.length_squared();
+    let r9 = r2 * r2 * r2 * r2 * r2.sqrt();
+    let t = DVec3::new(trace(&m[0]), trace(&m[1]), trace(&m[2]));
+    let mr = [m[0] * r, m[1] * r, m[2] * r];
+    let s3 = r.x * r.dot(mr[0]) + r.y * r.dot(mr[1]) + r.z * r.dot(mr[2]);
+    let w = mr[0].x + mr[1].y + mr[2].z;
+    let v = mr[0] * r.x + mr[1] * r.y + mr[2] * r.z;
+    let q = DVec3::new(r.dot(mr[0]), r.dot(mr[1]), r.dot(mr[2]));
+    let p = m[0].x_axis + m[1].y_axis + m[2].z_axis;
+    (r * (105.0 * s3) - (r * (r.dot(t) + 2.0 * w) + v * 2.0 + q) * (15.0 * r2)
         + (t + p * 2.0) * (3.0 * r2 * r2))
-        / r9;
-    (order0 - order1 + order2 * 0.5) * k
+        / r9
+}
+
+/// 4π g_eabcd t_a M_bcd for M_b = `m[b]` symmetric: −[945 r_e (r·t) S − 105 r² P₃ + 15 r⁴ P₁]/r¹¹,
+/// P₃ and P₁ the contractions of the terms with one and two Kronecker deltas (names as in
+/// [`fourth`], with R = Σ_b r_b M_b, u_e = t·M_e r, z = Σ_a t_a M_a r).
+fn fifth(r: DVec3, t: DVec3, m: &[DMat3; 3]) -> DVec3 {
+    let r2 = r.length_squared();
+    let r11 = r2 * r2 * r2 * r2 * r2 * r2.sqrt();
+    let tr = DVec3::new(trace(&m[0]), trace(&m[1]), trace(&m[2]));
+    let mr = [m[0] * r, m[1] * r, m[2] * r];
+    let s3 = r.x * r.dot(mr[0]) + r.y * r.dot(mr[1]) + r.z * r.dot(mr[2]);
+    let w = mr[0].x + mr[1].y + mr[2].z;
+    let v = mr[0] * r.x + mr[1] * r.y + mr[2] * r.z;
+    let q = DVec3::new(r.dot(mr[0]), r.dot(mr[1]), r.dot(mr[2]));
+    let p = m[0].x_axis + m[1].y_axis + m[2].z_axis;
+    let rt = r.dot(t);
+    let big_r = m[0] * r.x + m[1] * r.y + m[2] * r.z;
+    let u = DVec3::new(t.dot(mr[0]), t.dot(mr[1]), t.dot(mr[2]));
+    let z = mr[0] * t.x + mr[1] * t.y + mr[2] * t.z;
+    let p3 =
+        t * s3 + (q + v * 2.0) * rt + r * (t.dot(q) + 2.0 * t.dot(v) + rt * (2.0 * w + r.dot(tr)));
+    let p1 = r * (t.dot(tr) + 2.0 * t.dot(p))
+        + (tr + p * 2.0) * rt
+        + t * (r.dot(tr) + 2.0 * w)
+        + (big_r * t + u + z) * 2.0;
+    -(r * (945.0 * rt * s3) - p3 * (105.0 * r2) + p1 * (15.0 * r2 * r2)) / r11
 }
 
 fn trace(m: &DMat3) -> f64 {
@@ -276,6 +364,7 @@ mod tests {
             }
         }
         let direction = DVec3::new(0.3, 0.8, -0.5).normalize();
+        let t = DVec3::new(0.2, 0.9, 0.1);
         let error = |dist: f64| {
             let r = direction * dist;
             let exact: DVec3 = x
@@ -283,21 +372,28 @@ mod tests {
                 .zip(&m)
                 .map(|(&y, &mi)| field_of(r - y, mi, 1e-6))
                 .sum();
-            (expansion(r, &c) - exact).length() / exact.length()
+            let force: DVec3 = x
+                .iter()
+                .zip(&m)
+                .map(|(&y, &mi)| super::super::kelvin::pair_force(r - y, mi, t, 1e-6))
+                .sum();
+            (
+                (expansion(r, &c) - exact).length() / exact.length(),
+                (force_expansion(r, &c, t) - force).length() / force.length(),
+            )
         };
-        let errors: Vec<f64> = [0.4, 0.8, 1.6].iter().map(|&r| error(r)).collect();
-        assert!(errors[0] < 1e-2, "{errors:?}");
-        assert!(
-            errors[1] < errors[0] / 7.0 && errors[2] < errors[1] / 7.0,
-            "{errors:?}"
-        );
+        let errors: Vec<(f64, f64)> = [0.4, 0.8, 1.6].iter().map(|&r| error(r)).collect();
+        println!("{errors:?}");
+        assert!(errors[0].0 < 1e-2 && errors[0].1 < 1e-2, "{errors:?}");
+        for k in 0..2 {
+            assert!(errors[k + 1].0 < errors[k].0 / 7.0, "field {errors:?}");
+            assert!(errors[k + 1].1 < errors[k].1 / 7.0, "force {errors:?}");
+        }
     }
 
-    // The tree's field against the direct sum on a 20 000-magnet blob with varied moments, at
-    // the default opening parameter: RMS relative error below 1 %.
-    #[test]
-    fn the_tree_field_matches_the_direct_sum() {
-        let d = 0.001;
+    /// About 20 000 magnets on a lattice of spacing `d` filling a ball (cut at 20 000), moments
+    /// mostly along y.
+    fn blob(d: f64) -> (Vec<DVec3>, Vec<DVec3>) {
         let mut x = Vec::new();
         let k = 17i32;
         for i in -k..=k {
@@ -310,9 +406,7 @@ mod tests {
                 }
             }
         }
-        let n = x.len();
-        assert!(n > 19_000, "{n}");
-        let m: Vec<DVec3> = (0..n)
+        let m = (0..x.len())
             .map(|i| {
                 DVec3::new(
                     0.2 * noise(i, 7),
@@ -321,15 +415,33 @@ mod tests {
                 ) * 1e-5
             })
             .collect();
-        let tree = Tree::new(&x);
-        let fast = tree.field(&m, d, DEFAULT_OPENING);
-        let mut exact = vec![DVec3::ZERO; n];
-        super::super::direct_field(&x, &m, d, &mut exact);
-        let (err, norm) = fast.iter().zip(&exact).fold((0.0, 0.0), |(e, s), (a, b)| {
+        (x, m)
+    }
+
+    /// RMS of |a − b| over RMS of |b|.
+    fn rms(fast: &[DVec3], exact: &[DVec3]) -> f64 {
+        let (err, norm) = fast.iter().zip(exact).fold((0.0, 0.0), |(e, s), (a, b)| {
             (e + (*a - *b).length_squared(), s + b.length_squared())
         });
-        let rms = (err / norm).sqrt();
-        println!("{n} magnets, θ = {DEFAULT_OPENING}: RMS relative error {rms:.2e}");
-        assert!(rms < 0.01, "{rms}");
+        (err / norm).sqrt()
+    }
+
+    // The tree's field and Kelvin force against the direct sums on a 20 000-magnet blob with
+    // varied moments, at the default opening parameter: RMS relative error below 1 %.
+    #[test]
+    fn the_tree_field_and_force_match_the_direct_sums() {
+        let d = 0.001;
+        let (x, m) = blob(d);
+        let n = x.len();
+        assert!(n > 19_000, "{n}");
+        let tree = Tree::new(&x);
+        let mut exact = vec![DVec3::ZERO; n];
+        super::super::direct_field(&x, &m, d, &mut exact);
+        let field = rms(&tree.field(&m, d, DEFAULT_OPENING), &exact);
+        let exact = super::super::kelvin::forces(&x, &m, None, d);
+        let force = rms(&tree.forces(&m, d, DEFAULT_OPENING), &exact);
+        println!("{n} magnets, θ = {DEFAULT_OPENING}: RMS relative error of the field {field:.2e}, of the force {force:.2e}");
+        assert!(field < 0.01, "field {field}");
+        assert!(force < 0.01, "force {force}");
     }
 }
