@@ -155,8 +155,12 @@ pub fn magnetise(
         settings.max_iterations,
     );
     let n = x.len();
-    assert!(volume.len() == n && chi.len() == n && applied.len() == n);
-    // 1/Γ_i (0 for particles out of the system) and the preconditioner 1/(1/Γ_i − ⅔ W(0)).
+    assert!(
+        volume.len() == n && chi.len() == n && applied.len() == n,
+        "magnetise: one volume, susceptibility and applied field per position"
+    );
+    // 1/Γ_i (0 for particles out of the system) and the preconditioner 1/(1/Γ_i − ⅔ W(0)) (1/Γ_i
+    // itself should magnets overlap so much that the difference is not positive).
     let inv_gamma: Vec<f64> = volume
         .iter()
         .zip(chi)
@@ -165,7 +169,11 @@ pub fn magnetise(
     let self_term = 2.0 / 3.0 * cubic(0.0, ht);
     let precond: Vec<f64> = inv_gamma
         .iter()
-        .map(|&g| if g > 0.0 { 1.0 / (g - self_term) } else { 0.0 })
+        .map(|&g| match g {
+            g if g > self_term => 1.0 / (g - self_term),
+            g if g > 0.0 => 1.0 / g,
+            _ => 0.0,
+        })
         .collect();
     let on = |i: usize| inv_gamma[i] > 0.0;
     let rhs: Vec<DVec3> = (0..n)

@@ -282,48 +282,79 @@ fn third(r: DVec3, m: &DMat3) -> DVec3 {
     -(r * (15.0 * r.dot(*m * r)) - (r * trace(m) + m.transpose() * r + *m * r) * (3.0 * r2)) / r7
 }
 
+/// The contractions of r with a cell's second moments M_b = `m[b]` (symmetric) that the
+/// fourth and fifth derivatives of g need.
+struct Contractions {
+    /// M_b r.
+    mr: [DVec3; 3],
+    /// S = Σ_b r_b (r·M_b r).
+    s: f64,
+    /// t_b = tr M_b.
+    t: DVec3,
+    /// w = Σ_b (M_b r)_b.
+    w: f64,
+    /// v = Σ_b r_b M_b r.
+    v: DVec3,
+    /// q_a = r·M_a r.
+    q: DVec3,
+    /// p_a = Σ_b (M_b)_ab.
+    p: DVec3,
+}
+
+impl Contractions {
+    fn of(r: DVec3, m: &[DMat3; 3]) -> Self {
+        let mr = [m[0] * r, m[1] * r, m[2] * r];
+        Self {
+            mr,
+            s: r.x * r.dot(mr[0]) + r.y * r.dot(mr[1]) + r.z * r.dot(mr[2]),
+            t: DVec3::new(trace(&m[0]), trace(&m[1]), trace(&m[2])),
+            w: mr[0].x + mr[1].y + mr[2].z,
+            v: mr[0] * r.x + mr[1] * r.y + mr[2] * r.z,
+            q: DVec3::new(r.dot(mr[0]), r.dot(mr[1]), r.dot(mr[2])),
+            p: m[0].x_axis + m[1].y_axis + m[2].z_axis,
+        }
+    }
+}
+
 /// 4π g_abcd M_bcd for M_b = `m[b]` symmetric:
-/// [105 r_a S − 15r² (r_a (r·t + 2w) + 2v_a + q_a) + 3r⁴ (t_a + 2p_a)]/r⁹ with S = Σ r_b r·M_b r,
-/// t_b = tr M_b, w = Σ_b (M_b r)_b, v = Σ_b r_b M_b r, q_a = r·M_a r, p_a = Σ_b (M_b)_ab.
+/// [105 r_a S − 15r² (r_a (r·t + 2w) + 2v_a + q_a) + 3r⁴ (t_a + 2p_a)]/r⁹ ([`Contractions`]).
 fn fourth(r: DVec3, m: &[DMat3; 3]) -> DVec3 {
     let r2 = r.length_squared();
     let r9 = r2 * r2 * r2 * r2 * r2.sqrt();
-    let t = DVec3::new(trace(&m[0]), trace(&m[1]), trace(&m[2]));
-    let mr = [m[0] * r, m[1] * r, m[2] * r];
-    let s3 = r.x * r.dot(mr[0]) + r.y * r.dot(mr[1]) + r.z * r.dot(mr[2]);
-    let w = mr[0].x + mr[1].y + mr[2].z;
-    let v = mr[0] * r.x + mr[1] * r.y + mr[2] * r.z;
-    let q = DVec3::new(r.dot(mr[0]), r.dot(mr[1]), r.dot(mr[2]));
-    let p = m[0].x_axis + m[1].y_axis + m[2].z_axis;
-    (r * (105.0 * s3) - (r * (r.dot(t) + 2.0 * w) + v * 2.0 + q) * (15.0 * r2)
+    let Contractions {
+        s, t, w, v, q, p, ..
+    } = Contractions::of(r, m);
+    (r * (105.0 * s) - (r * (r.dot(t) + 2.0 * w) + v * 2.0 + q) * (15.0 * r2)
         + (t + p * 2.0) * (3.0 * r2 * r2))
         / r9
 }
 
 /// 4π g_eabcd t_a M_bcd for M_b = `m[b]` symmetric: −[945 r_e (r·t) S − 105 r² P₃ + 15 r⁴ P₁]/r¹¹,
-/// P₃ and P₁ the contractions of the terms with one and two Kronecker deltas (names as in
-/// [`fourth`], with R = Σ_b r_b M_b, u_e = t·M_e r, z = Σ_a t_a M_a r).
+/// P₃ and P₁ the contractions of the terms with one and two Kronecker deltas ([`Contractions`],
+/// and R = Σ_b r_b M_b, u_e = t·M_e r, z = Σ_a t_a M_a r; the moment is `t`, the traces `tr`).
 fn fifth(r: DVec3, t: DVec3, m: &[DMat3; 3]) -> DVec3 {
     let r2 = r.length_squared();
     let r11 = r2 * r2 * r2 * r2 * r2 * r2.sqrt();
-    let tr = DVec3::new(trace(&m[0]), trace(&m[1]), trace(&m[2]));
-    let mr = [m[0] * r, m[1] * r, m[2] * r];
-    let s3 = r.x * r.dot(mr[0]) + r.y * r.dot(mr[1]) + r.z * r.dot(mr[2]);
-    let w = mr[0].x + mr[1].y + mr[2].z;
-    let v = mr[0] * r.x + mr[1] * r.y + mr[2] * r.z;
-    let q = DVec3::new(r.dot(mr[0]), r.dot(mr[1]), r.dot(mr[2]));
-    let p = m[0].x_axis + m[1].y_axis + m[2].z_axis;
+    let Contractions {
+        mr,
+        s,
+        t: tr,
+        w,
+        v,
+        q,
+        p,
+    } = Contractions::of(r, m);
     let rt = r.dot(t);
     let big_r = m[0] * r.x + m[1] * r.y + m[2] * r.z;
     let u = DVec3::new(t.dot(mr[0]), t.dot(mr[1]), t.dot(mr[2]));
     let z = mr[0] * t.x + mr[1] * t.y + mr[2] * t.z;
     let p3 =
-        t * s3 + (q + v * 2.0) * rt + r * (t.dot(q) + 2.0 * t.dot(v) + rt * (2.0 * w + r.dot(tr)));
+        t * s + (q + v * 2.0) * rt + r * (t.dot(q) + 2.0 * t.dot(v) + rt * (2.0 * w + r.dot(tr)));
     let p1 = r * (t.dot(tr) + 2.0 * t.dot(p))
         + (tr + p * 2.0) * rt
         + t * (r.dot(tr) + 2.0 * w)
         + (big_r * t + u + z) * 2.0;
-    -(r * (945.0 * rt * s3) - p3 * (105.0 * r2) + p1 * (15.0 * r2 * r2)) / r11
+    -(r * (945.0 * rt * s) - p3 * (105.0 * r2) + p1 * (15.0 * r2 * r2)) / r11
 }
 
 fn trace(m: &DMat3) -> f64 {
