@@ -54,7 +54,9 @@ struct Moments {
 #[derive(Clone, Debug)]
 pub struct Tree {
     nodes: Vec<Node>,
+    /// Index of the point at each place of the tree order.
     order: Vec<u32>,
+    /// The points, by index while the tree is built, then in tree order.
     x: Vec<DVec3>,
 }
 
@@ -89,6 +91,7 @@ impl Tree {
             tree.split(k);
             k += 1;
         }
+        tree.x = tree.order.iter().map(|&i| x[i as usize]).collect();
         tree
     }
 
@@ -141,14 +144,15 @@ impl Tree {
         self.nodes[k].count = count;
     }
 
-    /// Each cell's moments of the moments `m`.
+    /// Each cell's moments of the moments `m` (in tree order).
     fn moments(&self, m: &[DVec3]) -> Vec<Moments> {
         self.nodes
             .par_iter()
             .map(|node| {
                 let mut out = Moments::default();
-                for &i in &self.order[node.start as usize..node.end as usize] {
-                    let (mi, y) = (m[i as usize], self.x[i as usize] - node.centre);
+                let range = node.start as usize..node.end as usize;
+                for (&mi, &x) in m[range.clone()].iter().zip(&self.x[range]) {
+                    let y = x - node.centre;
                     out.m0 += mi;
                     out.m1 += DMat3::from_cols(mi * y.x, mi * y.y, mi * y.z);
                     let yy = DMat3::from_cols(y * y.x, y * y.y, y * y.z);
@@ -201,9 +205,9 @@ impl Tree {
         F: Fn(DVec3, DVec3, Option<&Moments>, &mut dyn Iterator<Item = (DVec3, DVec3)>) -> DVec3
             + Sync,
     {
-        let moments = self.moments(m);
-        let xs: Vec<DVec3> = self.order.iter().map(|&i| self.x[i as usize]).collect();
         let ms: Vec<DVec3> = self.order.iter().map(|&i| m[i as usize]).collect();
+        let moments = self.moments(&ms);
+        let xs = &self.x;
         let leaves: Vec<&Node> = self.nodes.iter().filter(|n| n.count == 0).collect();
         let sums: Vec<Vec<DVec3>> = leaves
             .par_iter()
