@@ -138,15 +138,9 @@ pub fn pair_force(r: DVec3, s: DVec3, t: DVec3, ht: f64) -> DVec3 {
     (s * tu + t * su + u * s.dot(t)) * c1 + u * ((c2 - 3.0 * c1) * su * tu)
 }
 
-/// The Kelvin force on each magnet from every other (direct O(N²) sum, sources in order), plus
-/// μ₀ (m_i·∇) H_ext from the applied field's gradient `applied_gradient` (∂H_a/∂x_b in row a,
-/// column b; None: a uniform field).
-pub fn forces(
-    x: &[DVec3],
-    moment: &[DVec3],
-    applied_gradient: Option<&[glam::DMat3]>,
-    ht: f64,
-) -> Vec<DVec3> {
+/// The Kelvin force on each magnet from every other: the direct O(N²) sum, sources in order
+/// (the reference of the octree's; the applied field's μ₀ (m·∇)H_ext is the caller's).
+pub fn forces(x: &[DVec3], moment: &[DVec3], ht: f64) -> Vec<DVec3> {
     use rayon::prelude::*;
     (0..x.len())
         .into_par_iter()
@@ -160,10 +154,6 @@ pub fn forces(
                 if j != i && s != DVec3::ZERO {
                     f += pair_force(x[i] - xj, s, t, ht);
                 }
-            }
-            if let Some(grad) = applied_gradient {
-                // (m·∇)H: column b of ∂H/∂x times m_b.
-                f += grad[i] * t * MU0;
             }
             f
         })

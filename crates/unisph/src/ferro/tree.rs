@@ -473,7 +473,7 @@ mod tests {
         let mut exact = vec![DVec3::ZERO; n];
         super::super::direct_field(&x, &m, d, &mut exact);
         let field = rms(&tree.field(&m, d, DEFAULT_OPENING), &exact);
-        let exact = super::super::kelvin::forces(&x, &m, None, d);
+        let exact = super::super::kelvin::forces(&x, &m, d);
         let force = rms(&tree.forces(&m, d, DEFAULT_OPENING), &exact);
         println!("{n} magnets, θ = {DEFAULT_OPENING}: RMS relative error of the field {field:.2e}, of the force {force:.2e}");
         assert!(field < 0.01, "field {field}");
