@@ -64,6 +64,9 @@ pub(crate) fn args(
                     .map_or(RawValue::Other(kind(v)), RawValue::Number),
                 Value::Bool(b) => RawValue::Bool(*b),
                 Value::String(t) => RawValue::Text(t.clone()),
+                Value::Array(a) if a.iter().all(Value::is_number) => {
+                    RawValue::Numbers(a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+                }
                 other => RawValue::Other(kind(other)),
             };
             (k.clone(), raw)

@@ -671,6 +671,19 @@ fn param_schema(p: &Param) -> Value {
         Kind::Choice { options, default } => json!({
             "description": doc, "type": "string", "enum": options, "default": default
         }),
+        Kind::Vector { default } => {
+            let mut o = json!({
+                "description": format!("{doc}, [x, y, z]."),
+                "type": "array",
+                "items": { "type": "number" },
+                "minItems": 3,
+                "maxItems": 3
+            });
+            if let Some(d) = default {
+                o["default"] = json!(d);
+            }
+            o
+        }
         Kind::Retired { .. } => json!({}),
     }
 }
@@ -685,7 +698,10 @@ fn method_schema(spec: &MethodSpec) -> Value {
     let mut required = vec![json!("method")];
     for p in spec.params.iter().filter(|p| p.is_current()) {
         properties.insert(p.key.into(), param_schema(p));
-        if matches!(p.kind, Kind::Real { default: None, .. }) {
+        if matches!(
+            p.kind,
+            Kind::Real { default: None, .. } | Kind::Vector { default: None }
+        ) {
             required.push(json!(p.key));
         }
     }

@@ -199,6 +199,23 @@ macro_rules! reals_value {
     };
 }
 reals_value!(Vec3, "vec3", 3, |v| v.to_array(), |a| Vec3::from_array(a));
+
+// With the f64 feature `Vec3` is this type.
+#[cfg(not(feature = "f64"))]
+impl Value for glam::DVec3 {
+    fn kind() -> String {
+        "vec3<f64>".into()
+    }
+    const MIN_BYTES: usize = 24;
+    fn put(&self, out: &mut Vec<u8>) {
+        for x in self.to_array() {
+            x.put(out);
+        }
+    }
+    fn get(r: &mut Bytes) -> Result<Self, CheckpointError> {
+        Ok(glam::DVec3::new(f64::get(r)?, f64::get(r)?, f64::get(r)?))
+    }
+}
 reals_value!(Quat, "quat", 4, |v| v.to_array(), |a| Quat::from_array(a));
 reals_value!(Mat3, "mat3", 9, |v| v.to_cols_array(), |a| {
     Mat3::from_cols_array(&a)

@@ -4,7 +4,7 @@ use rayon::prelude::*;
 
 use crate::parallel::CHUNK;
 use crate::particles::Particles;
-use crate::stage::{Force, Stage, StepContext};
+use crate::stage::{Force, Stage, StageRun, StepContext};
 
 /// a_i = g for every particle.
 pub struct Gravity;
@@ -16,7 +16,7 @@ impl Stage for Gravity {
 }
 
 impl Force for Gravity {
-    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles) {
+    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles, _: &mut StageRun) {
         let g = ctx.gravity;
         p.a.par_iter_mut().with_min_len(CHUNK).for_each(|a| *a = g);
     }

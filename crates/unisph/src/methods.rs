@@ -3,6 +3,7 @@
 //! line here.
 
 use crate::elasticity::{peer2018, solenthaler2007, von_mises};
+use crate::ferro::huang2019;
 use crate::field::{FieldSpec, PARTICLE_FIELDS};
 use crate::granular::drucker_prager;
 use crate::pressure::{dfsph, iisph, wcsph, PressureMethod};
@@ -29,6 +30,7 @@ pub static MATERIAL: &[&MaterialMethod] = &[
     &von_mises::METHOD,
     &drucker_prager::METHOD,
     &akinci2013::METHOD,
+    &huang2019::METHOD,
 ];
 
 /// The counts the built-in stages report (the contact guard of solid scenes).

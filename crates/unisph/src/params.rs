@@ -37,6 +37,9 @@ pub enum Kind {
         options: &'static [&'static str],
         default: &'static str,
     },
+    /// Three finite real numbers, [x, y, z] (a vector in world axes); `default` None: the scene
+    /// must give it.
+    Vector { default: Option<[f64; 3]> },
     /// A key older scenes used: refused with this message, left out of the schema.
     Retired { message: &'static str },
 }
@@ -178,6 +181,27 @@ impl Param {
         }
     }
 
+    /// A required vector [x, y, z] in `unit` (each component finite).
+    pub const fn vector(key: &'static str, unit: &'static str, doc: &'static str) -> Self {
+        Self {
+            key,
+            unit,
+            doc,
+            kind: Kind::Vector { default: None },
+            noun: "three numbers [x, y, z]",
+        }
+    }
+
+    /// The same vector parameter with a default.
+    pub const fn default_vector(mut self, value: [f64; 3]) -> Self {
+        if let Kind::Vector { .. } = self.kind {
+            self.kind = Kind::Vector {
+                default: Some(value),
+            };
+        }
+        self
+    }
+
     /// A key that is no longer read, refused with `message`.
     pub const fn retired(key: &'static str, message: &'static str) -> Self {
         Self {
@@ -258,6 +282,23 @@ impl Param {
                     Err(format!("expected at least {min}, found {x}"))
                 }
             }
+            (Kind::Vector { .. }, RawValue::Numbers(v)) => {
+                let unit = match self.unit {
+                    "1" => String::new(),
+                    u => format!(" in {u}"),
+                };
+                if v.len() != 3 {
+                    return Err(format!(
+                        "expected {}{unit}, found {} numbers",
+                        self.noun,
+                        v.len()
+                    ));
+                }
+                match v.iter().position(|x| !x.is_finite()) {
+                    Some(i) => Err(format!("expected finite numbers, found {} at [{i}]", v[i])),
+                    None => Ok(Value::Vector([v[0], v[1], v[2]])),
+                }
+            }
             (Kind::Retired { message }, _) => Err(message.to_string()),
             (Kind::Flag { .. }, RawValue::Bool(b)) => Ok(Value::Flag(*b)),
             (Kind::Flag { .. }, other) => Err(format!(
@@ -284,6 +325,7 @@ impl Param {
                 other.describe(),
                 match self.kind {
                     Kind::Count { .. } => "a whole number",
+                    Kind::Vector { .. } => self.noun,
                     _ => "a number",
                 }
             )),
@@ -306,6 +348,8 @@ pub enum RawValue {
     Number(f64),
     Bool(bool),
     Text(String),
+    /// An array of numbers.
+    Numbers(Vec<f64>),
     /// Anything else, described for the message ("a string \"fast\"", "an array").
     Other(String),
 }
@@ -316,6 +360,7 @@ impl RawValue {
             RawValue::Number(x) => format!("number {x}"),
             RawValue::Bool(b) => format!("boolean `{b}`"),
             RawValue::Text(t) => format!("string \"{t}\""),
+            RawValue::Numbers(v) => format!("an array of {} numbers", v.len()),
             RawValue::Other(s) => s.clone(),
         }
     }
@@ -328,6 +373,7 @@ pub enum Value {
     Count(u32),
     Flag(bool),
     Choice(&'static str),
+    Vector([f64; 3]),
     /// A derived parameter that was left out.
     Absent,
 }
@@ -418,6 +464,15 @@ impl Args {
                 (None, Kind::Count { default, .. }) => Value::Count(default),
                 (None, Kind::Flag { default }) => Value::Flag(default),
                 (None, Kind::Choice { default, .. }) => Value::Choice(default),
+                (
+                    None,
+                    Kind::Vector {
+                        default: Some(d), ..
+                    },
+                ) => Value::Vector(d),
+                (None, Kind::Vector { default: None }) => {
+                    return Err(ParamError::block(format!("missing field `{}`", p.key)))
+                }
                 (None, Kind::Retired { .. }) => Value::Absent,
             });
         }
@@ -473,6 +528,14 @@ impl Args {
         match self.value(key) {
             Value::Choice(c) => c,
             _ => "",
+        }
+    }
+
+    /// A vector parameter [x, y, z] (NaN if it is not one).
+    pub fn vector(&self, key: &str) -> [f64; 3] {
+        match self.value(key) {
+            Value::Vector(v) => v,
+            _ => [f64::NAN; 3],
         }
     }
 
@@ -576,6 +639,39 @@ mod tests {
         assert_eq!(
             (e.key, e.message.as_str()),
             (None, "missing field `viscosity`")
+        );
+    }
+
+    #[test]
+    fn vectors_are_three_finite_numbers() {
+        const VECTORS: MethodSpec = MethodSpec {
+            name: "vectors",
+            doc: "a method with vectors",
+            params: &[
+                Param::vector("field", "A/m", "H₀").default_vector([0.0, 0.0, 1.0]),
+                Param::vector("at", "m", "where"),
+            ],
+        };
+        let check = |pairs: &[(&str, RawValue)]| Args::check(&VECTORS, &given(pairs));
+        let at = ("at", RawValue::Numbers(vec![1.0, -2.0, 3.5]));
+        let a = check(std::slice::from_ref(&at)).unwrap();
+        assert_eq!(a.vector("field"), [0.0, 0.0, 1.0]);
+        assert_eq!(a.vector("at"), [1.0, -2.0, 3.5]);
+        let e = check(&[]).unwrap_err();
+        assert_eq!((e.key, e.message.as_str()), (None, "missing field `at`"));
+        let refused = |raw: RawValue| check(&[at.clone(), ("field", raw)]).unwrap_err();
+        let e = refused(RawValue::Numbers(vec![1.0, 2.0]));
+        assert_eq!(e.key.as_deref(), Some("field"));
+        assert_eq!(
+            e.message,
+            "expected three numbers [x, y, z] in A/m, found 2 numbers"
+        );
+        let e = refused(RawValue::Numbers(vec![1.0, f64::INFINITY, 0.0]));
+        assert_eq!(e.message, "expected finite numbers, found inf at [1]");
+        let e = refused(RawValue::Number(4.0));
+        assert_eq!(
+            e.message,
+            "invalid type: number 4, expected three numbers [x, y, z]"
         );
     }
 

@@ -67,6 +67,8 @@ pub struct StepContext<'a> {
     pub materials: &'a [Material],
     /// This step's Δt (s); 0 before it is chosen.
     pub dt: Real,
+    /// The time the step starts from (s).
+    pub time: f64,
 }
 
 /// What a stage's Δt limit may depend on.
@@ -118,6 +120,16 @@ pub struct Reshape {
     pub rest_x: Vec<Vec3>,
 }
 
+/// A method's parameter refused against the particles a scene gave ([`Stage::check`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Refusal {
+    /// The material whose block holds the parameter.
+    pub material: u16,
+    /// The slot of the block (`"magnetic"`).
+    pub slot: &'static str,
+    pub error: crate::params::ParamError,
+}
+
 /// What every stage has.
 pub trait Stage: Any + Send + Sync {
     /// A short name, for profiles and messages.
@@ -141,6 +153,12 @@ pub trait Stage: Any + Send + Sync {
 
     /// The rest state of `bodies` was rebuilt (their solid indices are unchanged).
     fn solids_reshaped(&mut self, _solids: &Solids, _bodies: &[u32]) {}
+
+    /// Refuse, before the first step, particles for which a parameter cannot hold (a point
+    /// magnet inside the fluid): which material's parameter, and why. `spacing` is d (m).
+    fn check(&self, _p: &Particles, _spacing: Real) -> Result<(), Refusal> {
+        Ok(())
+    }
 
     /// Bytes the stage will hold for the particles `p` (an estimate before the first step).
     fn estimated_bytes(&self, _p: &Particles, _sizes: &Sizes) -> usize {
@@ -194,7 +212,7 @@ impl dyn Stage {
 
 /// An explicit acceleration added to `p.a` before Δt is chosen (the first, gravity, sets it).
 pub trait Force: Stage {
-    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles);
+    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles, run: &mut StageRun);
 }
 
 /// A velocity update over Δt before the pressure solve: it replaces or adds to `p.a` of its
@@ -471,6 +489,7 @@ pub(crate) mod testing {
                 solids: &self.solids,
                 materials: &self.materials,
                 dt,
+                time: 0.0,
             }
         }
     }

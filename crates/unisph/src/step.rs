@@ -134,11 +134,11 @@ impl World {
             pl.pressure.prepare(&ctx, p, &mut pl.couplings, &mut run);
             pl.pressure
                 .correct_divergence(&ctx, p, &mut pl.couplings, &mut run);
-            run.profile.time("non-pressure forces", || {
-                for f in &mut pl.forces {
-                    f.accelerate(&ctx, p);
-                }
-            });
+            let start = std::time::Instant::now();
+            for f in &mut pl.forces {
+                f.accelerate(&ctx, p, &mut run);
+            }
+            run.profile.add("non-pressure forces", start.elapsed());
         }
         let dt = prof.time("time step", || {
             let p = &self.particles;
@@ -216,6 +216,7 @@ impl World {
             solids,
             neighbors,
             pipeline,
+            time,
             ..
         } = self;
         let ctx = StepContext {
@@ -230,6 +231,7 @@ impl World {
             solids,
             materials,
             dt,
+            time: *time,
         };
         (ctx, particles, pipeline)
     }

@@ -335,6 +335,15 @@ impl World {
         self.pipeline.stages().find_map(|s| s.downcast_ref::<T>())
     }
 
+    /// Every stage's check of the particles as they are now (before the first step): the first
+    /// refusal.
+    pub fn check_stages(&self) -> Result<(), crate::stage::Refusal> {
+        let d = self.spacing();
+        self.pipeline
+            .stages()
+            .try_for_each(|s| s.check(&self.particles, d))
+    }
+
     /// The solves this world's stages report, in the order of the step (each key once).
     pub fn reports(&self) -> Vec<&'static ReportSpec> {
         let mut out: Vec<&'static ReportSpec> = Vec::new();

@@ -372,6 +372,10 @@ pub fn build_within(
     world
         .add_elastic_bodies(&bodies)
         .map_err(|e| SceneError::at("objects", e.to_string()))?;
+    world.check_stages().map_err(|r| {
+        let name = &materials[r.material as usize].name;
+        blocks::at(&format!("materials.{name}.{}", r.slot), r.error)
+    })?;
     let attributes = attributes(&world, &scene.output.attributes)?;
     let camera = camera(scene.output.camera)?;
     let surface = surface(&scene.output.surface)?;

@@ -18,8 +18,9 @@
 //! square by nonlinear CG. K m is either the direct O(N²) sum (the reference) or the octree of
 //! [`tree`]; the forces between the magnets are [`kelvin`]'s, by the same two sums.
 //!
-//! Not yet a stage: no scene reaches this module (issue 24).
+//! The stage that scenes name is [`huang2019`].
 
+pub mod huang2019;
 pub mod kelvin;
 pub mod tree;
 
@@ -138,6 +139,43 @@ pub struct Settings {
     pub opening: Option<f64>,
 }
 
+/// The sums over all magnets at a fixed set of positions: the direct O(N²) ones (the
+/// reference) or the octree's with an opening parameter.
+pub enum Sums<'a> {
+    Direct(&'a [DVec3]),
+    Tree(&'a tree::Tree, f64),
+}
+
+impl Sums<'_> {
+    /// How many positions.
+    pub fn len(&self) -> usize {
+        match self {
+            Sums::Direct(x) => x.len(),
+            Sums::Tree(t, _) => t.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// (K m)_i at each position (A/m), smoothing length `ht`.
+    pub fn field(&self, m: &[DVec3], ht: f64, out: &mut [DVec3]) {
+        match self {
+            Sums::Direct(x) => direct_field(x, m, ht, out),
+            Sums::Tree(t, opening) => out.copy_from_slice(&t.field(m, ht, *opening)),
+        }
+    }
+
+    /// The Kelvin force between the magnets on each (N).
+    pub fn forces(&self, m: &[DVec3], ht: f64) -> Vec<DVec3> {
+        match self {
+            Sums::Direct(x) => kelvin::forces(x, m, ht),
+            Sums::Tree(t, opening) => t.forces(m, ht, *opening),
+        }
+    }
+}
+
 /// Magnetise particles at `x` with volumes `volume` (m³) and susceptibilities `chi` (0: not
 /// magnetic) in the applied field `applied` (H_ext at each particle, A/m): Jacobi-preconditioned
 /// CG on the moments from `warm` (the last moments) or from m = Γ H_ext.
@@ -149,12 +187,37 @@ pub fn magnetise(
     warm: Option<&[DVec3]>,
     settings: Settings,
 ) -> Magnetisation {
+    match settings.opening {
+        Some(opening) => {
+            let tree = tree::Tree::new(x);
+            solve(
+                &Sums::Tree(&tree, opening),
+                volume,
+                chi,
+                applied,
+                warm,
+                settings,
+            )
+        }
+        None => solve(&Sums::Direct(x), volume, chi, applied, warm, settings),
+    }
+}
+
+/// [`magnetise`] with the sums over given positions (`settings.opening` is not read).
+pub fn solve(
+    sums: &Sums,
+    volume: &[f64],
+    chi: &[f64],
+    applied: &[DVec3],
+    warm: Option<&[DVec3]>,
+    settings: Settings,
+) -> Magnetisation {
     let (ht, tolerance, max_iterations) = (
         settings.smoothing,
         settings.tolerance,
         settings.max_iterations,
     );
-    let n = x.len();
+    let n = sums.len();
     assert!(
         volume.len() == n && chi.len() == n && applied.len() == n,
         "magnetise: one volume, susceptibility and applied field per position"
@@ -194,11 +257,7 @@ pub fn magnetise(
             .collect(),
     };
     // A m = m/Γ − K m on the magnetic rows.
-    let tree = settings.opening.map(|_| tree::Tree::new(x));
-    let kernel = |v: &[DVec3], out: &mut [DVec3]| match (&tree, settings.opening) {
-        (Some(t), Some(opening)) => out.copy_from_slice(&t.field(v, ht, opening)),
-        _ => direct_field(x, v, ht, out),
-    };
+    let kernel = |v: &[DVec3], out: &mut [DVec3]| sums.field(v, ht, out);
     let mut km = vec![DVec3::ZERO; n];
     let apply = |v: &[DVec3], km: &mut [DVec3], out: &mut [DVec3]| {
         kernel(v, km);

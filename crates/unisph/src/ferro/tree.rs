@@ -165,6 +165,15 @@ impl Tree {
             .collect()
     }
 
+    /// How many points.
+    pub fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
     /// (K m)_i at each of the tree's points: the smooth-magnet field of all moments `m`, with
     /// opening parameter `opening` and smoothing length `ht`.
     pub fn field(&self, m: &[DVec3], ht: f64, opening: f64) -> Vec<DVec3> {

@@ -32,7 +32,7 @@ use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
 use crate::stage::{
     ByMaterial, Force, Install, LimitContext, MaterialInfo, MaterialMethod, SlotSpec, Stage,
-    StepContext,
+    StageRun, StepContext,
 };
 use crate::timestep::Limit;
 use crate::{Real, Vec3, PI};
@@ -177,7 +177,7 @@ impl Stage for SurfaceTension {
 }
 
 impl Force for SurfaceTension {
-    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles) {
+    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles, _: &mut StageRun) {
         crate::with_kernel!(ctx.kernel, ctx.support, |k| self.apply(k, ctx, p))
     }
 }

@@ -399,6 +399,7 @@ pub(crate) mod testing {
             solids: &solids,
             materials: &materials,
             dt,
+            time: 0.0,
         };
         let (mut profile, mut stats) = (Profile::default(), StepStats::default());
         let mut run = StageRun {

@@ -12,7 +12,7 @@ use crate::parallel::CHUNK;
 use crate::params::{Args, MethodSpec, Param, Range};
 use crate::particles::Particles;
 use crate::stage::{
-    Force, Install, LimitContext, MaterialInfo, MaterialMethod, Stage, StepContext,
+    Force, Install, LimitContext, MaterialInfo, MaterialMethod, Stage, StageRun, StepContext,
 };
 use crate::timestep::Limit;
 use crate::viscosity::{laplacian_coefficient, SLOT};
@@ -163,7 +163,7 @@ impl Stage for ExplicitViscosity {
 }
 
 impl Force for ExplicitViscosity {
-    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles) {
+    fn accelerate(&mut self, ctx: &StepContext, p: &mut Particles, _: &mut StageRun) {
         crate::with_kernel!(ctx.kernel, ctx.support, |k| {
             accelerate(k, &self.coefficients, self.laplacian, ctx, p)
         })
