@@ -322,6 +322,9 @@ tagged!(
     Object, "type", {
         /// A box filled with fluid on a cubic lattice of spacing d.
         "fluid_block" => FluidBlock(FluidBlockSpec),
+        /// A ball of fluid (a droplet) on a cubic lattice of spacing d; with `scale`, an
+        /// ellipsoid.
+        "fluid_sphere" => FluidSphere(FluidSphereSpec),
         /// A static box container whose inner faces are `min` and `max`.
         "box_container" => BoxContainer(BoxContainerSpec),
         /// A static wall sampled from a Wavefront OBJ triangle mesh.
@@ -475,6 +478,27 @@ pub struct FluidBlockSpec {
     /// Initial velocity (m/s).
     #[serde(default)]
     pub velocity: [f64; 3],
+}
+
+#[derive(Deserialize, JsonSchema, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct FluidSphereSpec {
+    /// Name of a material in `materials`.
+    pub material: String,
+    /// Centre (m).
+    pub center: [f64; 3],
+    /// Radius (m).
+    pub radius: f64,
+    /// Semi-axes of an ellipsoid as multiples of `radius`, along x, y and z (dimensionless).
+    #[serde(default = "unit_scale")]
+    pub scale: [f64; 3],
+    /// Initial velocity (m/s).
+    #[serde(default)]
+    pub velocity: [f64; 3],
+}
+
+fn unit_scale() -> [f64; 3] {
+    [1.0; 3]
 }
 
 #[derive(Deserialize, JsonSchema, Debug, Clone)]

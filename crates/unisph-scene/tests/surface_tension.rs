@@ -241,3 +241,60 @@ fn negative_or_missing_coefficients_are_refused_with_their_path() {
         assert!(e.message.contains(needle), "{value}: {}", e.message);
     }
 }
+
+#[test]
+fn a_fluid_sphere_holds_its_volume_and_an_ellipsoid_its_axes() {
+    // R = 10 d: the lattice points inside hold (4/3)πR³/d³ = 4189 particles within 1 %; with
+    // scale [1.2, 1, 0.8] the radii of gyration are in the ratio of the semi-axes (a solid
+    // ellipsoid's are a/√5) within 2 %.
+    let sphere = |scale: &str| {
+        common::scene(&format!(
+            r#"{{
+  "simulation": {{ "particle_radius": 0.005, "end_time": 1, "gravity": [0, 0, 0],
+                  "pressure": {{ "method": "dfsph" }} }},
+  "materials": {{ "water": {{ "density": 1000 }} }},
+  "objects": [{{ "type": "fluid_sphere", "material": "water", "center": [0.3, 0.2, 0.1],
+                 "radius": 0.1 {scale} }}]
+}}"#
+        ))
+        .world
+    };
+    let w = sphere("");
+    let n = w.particles.len() as f64;
+    let expect = 4.0 / 3.0 * std::f64::consts::PI * 1000.0;
+    assert!(
+        (n / expect - 1.0).abs() < 0.01,
+        "{n} particles, {expect:.0} expected"
+    );
+    let w = sphere(r#", "scale": [1.2, 1, 0.8]"#);
+    let r = radii_of_gyration(&w.particles.x);
+    let axes = [0.08, 0.1, 0.12].map(|a: f64| a / 5f64.sqrt());
+    println!(
+        "sphere: {n} particles ({expect:.0} expected); ellipsoid radii {r:?}, {axes:?} expected"
+    );
+    for (got, want) in r.iter().zip(axes) {
+        assert!((got / want - 1.0).abs() < 0.02, "{r:?} against {axes:?}");
+    }
+    // A radius below the spacing, or a non-positive scale, is refused with its path.
+    for (key, text, path) in [
+        ("radius", r#""radius": 0.004"#, "objects[0].radius"),
+        (
+            "scale",
+            r#""radius": 0.1, "scale": [1, 0, 1]"#,
+            "objects[0].scale[1]",
+        ),
+    ] {
+        let scene = unisph_scene::schema::parse(&format!(
+            r#"{{
+  "simulation": {{ "particle_radius": 0.005, "end_time": 1, "pressure": {{ "method": "dfsph" }} }},
+  "materials": {{ "water": {{ "density": 1000 }} }},
+  "objects": [{{ "type": "fluid_sphere", "material": "water", "center": [0, 0, 0], {text} }}]
+}}"#
+        ))
+        .unwrap();
+        let e = unisph_scene::build(&scene, std::path::Path::new("."), "t")
+            .err()
+            .expect("refused");
+        assert_eq!(e.path, path, "{key}: {}", e.message);
+    }
+}

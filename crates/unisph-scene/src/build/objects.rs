@@ -14,8 +14,8 @@ use super::checks::{finite3, ordered_box, positive, vec3};
 use crate::error::{join, SceneError};
 use crate::sample;
 use crate::schema::{
-    BodyMotion, BoxContainerSpec, ElasticBlockSpec, ElasticMeshSpec, FluidBlockSpec, MeshWallSpec,
-    Object, WallBlockSpec,
+    BodyMotion, BoxContainerSpec, ElasticBlockSpec, ElasticMeshSpec, FluidBlockSpec,
+    FluidSphereSpec, MeshWallSpec, Object, WallBlockSpec,
 };
 
 /// What the objects of a scene become.
@@ -75,6 +75,7 @@ pub(crate) fn sample_objects(
         let path = format!("objects[{i}]");
         match Object::parse(value, &path)? {
             Object::FluidBlock(b) => fluid_block(&b, &path, how, &mut out)?,
+            Object::FluidSphere(s) => fluid_sphere(&s, &path, how, &mut out)?,
             Object::BoxContainer(b) => box_container(&b, &path, how, &mut out)?,
             Object::WallBlock(w) => wall_block(&w, &path, how, &mut out)?,
             Object::MeshWall(m) => mesh_wall(&m, &path, how, &mut out)?,
@@ -89,7 +90,7 @@ pub(crate) fn sample_objects(
     if out.particles.is_empty() && out.rigid.is_empty() {
         return Err(SceneError::at(
             "objects",
-            "expected at least one fluid_block, elastic_block, elastic_mesh or rigid body: the scene has nothing that moves",
+            "expected at least one fluid_block, fluid_sphere, elastic_block, elastic_mesh or rigid body: the scene has nothing that moves",
         ));
     }
     Ok(out)
@@ -104,21 +105,72 @@ fn fluid_block(
     ordered_box(path, b.min, b.max)?;
     finite3(&join(path, "velocity"), b.velocity)?;
     let mat = material_index(how.materials, &b.material, path, false)?;
-    let d = how.spacing;
     let pts = fill_block(path, b.min, b.max, "fluid block", true, how, out)?;
+    add_fluid(&pts, mat, b.velocity, how, out);
+    Ok(())
+}
+
+/// The lattice points of the block's box inside the ellipsoid |(x − c)/(r s)| ≤ 1.
+fn fluid_sphere(
+    s: &FluidSphereSpec,
+    path: &str,
+    how: &Sampling,
+    out: &mut Sampled,
+) -> Result<(), SceneError> {
+    finite3(&join(path, "center"), s.center)?;
+    positive(&join(path, "radius"), s.radius)?;
+    for (a, &k) in s.scale.iter().enumerate() {
+        positive(&format!("{}[{a}]", join(path, "scale")), k)?;
+    }
+    finite3(&join(path, "velocity"), s.velocity)?;
+    let mat = material_index(how.materials, &s.material, path, false)?;
+    let semi: [f64; 3] = std::array::from_fn(|a| s.radius * s.scale[a]);
+    let min = std::array::from_fn(|a| s.center[a] - semi[a]);
+    let max = std::array::from_fn(|a| s.center[a] + semi[a]);
+    let no_particle = || {
+        SceneError::at(
+            join(path, "radius"),
+            format!(
+                "the fluid sphere holds no particle: each of its diameters must be at least the spacing d = 2r = {} m",
+                how.spacing
+            ),
+        )
+    };
+    if semi.iter().any(|&a| 2.0 * a < how.spacing) {
+        return Err(no_particle());
+    }
+    let inside = |p: &[f64; 3]| {
+        (0..3)
+            .map(|a| ((p[a] - s.center[a]) / semi[a]).powi(2))
+            .sum::<f64>()
+            <= 1.0
+    };
+    let pts: Vec<[f64; 3]> = fill_block(path, min, max, "fluid sphere", true, how, out)?
+        .into_iter()
+        .filter(inside)
+        .collect();
+    if pts.is_empty() {
+        return Err(no_particle());
+    }
+    add_fluid(&pts, mat, s.velocity, how, out);
+    Ok(())
+}
+
+/// Fluid particles of material `mat` at `pts`, moving at `velocity`.
+fn add_fluid(pts: &[[f64; 3]], mat: usize, velocity: [f64; 3], how: &Sampling, out: &mut Sampled) {
+    let d = how.spacing;
     let rho0 = how.materials[mat].density;
     let mass = rho0 * (d * d * d) as Real;
-    for p in &pts {
+    for p in pts {
         out.low = out.low.min(p[how.up]);
         out.high = out.high.max(p[how.up]);
         out.particles
-            .push(vec3(*p), vec3(b.velocity), mass, rho0, mat as u16);
+            .push(vec3(*p), vec3(velocity), mass, rho0, mat as u16);
     }
     out.fastest = out
         .fastest
-        .max(b.velocity.iter().map(|x| x * x).sum::<f64>().sqrt());
+        .max(velocity.iter().map(|x| x * x).sum::<f64>().sqrt());
     out.counts[mat] += pts.len();
-    Ok(())
 }
 
 /// The lattice points of the block [min, max] of the object at `path` (a `what`), counted first
