@@ -161,6 +161,49 @@ fn a_uniform_field_magnetises_the_droplet_but_moves_it_nowhere() {
     assert!(net < 1e-5 * speed, "net momentum {net:.3e} of {speed:.3e}");
 }
 
+/// A layer 4 d deep of ferrofluid (χ = 1, d = 1 mm) on a floor, periodic along x and z with
+/// period 16 d, in a vertical field of 10⁴ A/m, summed over `images` copies on each side: the
+/// mean vertical magnetisation after one step.
+fn periodic_layer(images: u32) -> f64 {
+    let l = 0.016;
+    let w = common::scene(&format!(
+        r#"{{
+  "simulation": {{ "particle_radius": 0.0005, "end_time": 1,
+                  "pressure": {{ "method": "dfsph" }},
+                  "periodic": {{ "x": [0, {l}], "z": [0, {l}] }} }},
+  "materials": {{ "ferro": {{ "density": 1200,
+    "magnetic": {{ "method": "huang2019", "susceptibility": 1, "applied_field": [0, 10000, 0],
+                   "periodic_images": {images} }} }} }},
+  "objects": [{{ "type": "fluid_block", "material": "ferro", "min": [0, 0, 0], "max": [{l}, 0.004, {l}] }},
+              {{ "type": "wall_block", "min": [0, -0.003, 0], "max": [{l}, 0, {l}] }}]
+}}"#
+    ));
+    let mut w = w.world;
+    w.step(1e-4).unwrap_or_else(|e| panic!("{e}"));
+    let m = vectors(&w, "magnetisation");
+    m.iter().map(|m| m.y).sum::<f64>() / m.len() as f64
+}
+
+#[test]
+fn a_periodic_layer_is_magnetised_as_an_infinite_one() {
+    // In an infinite flat layer across a normal field B is continuous: H = H₀/(1 + χ) inside,
+    // M = χ H₀/(1 + χ) = 5000 A/m. The copies stand for the layer's far parts; the part beyond
+    // them, a sheet of dipoles from distance R ≈ (k + ½) L on, would lower H by about
+    // M t/(2R), so the magnetisation converges from above as the copies grow.
+    // With that missing field M = χ H₀/(1 + χ (1 − t/(2R))): the measured means are within 1 %
+    // of it, and within 5 % of the infinite layer's with 3 copies.
+    let (one, three) = (periodic_layer(1), periodic_layer(3));
+    let predicted = |k: f64| 1e4 / (2.0 - 0.004 / (2.0 * (k + 0.5) * 0.016));
+    println!(
+        "mean M_y: {one:.0} A/m with 1 copy ({:.0} predicted), {three:.0} with 3 on each side ({:.0}); 5000 for the infinite layer",
+        predicted(1.0),
+        predicted(3.0)
+    );
+    assert!((one / predicted(1.0) - 1.0).abs() < 0.01, "{one}");
+    assert!((three / predicted(3.0) - 1.0).abs() < 0.01, "{three}");
+    assert!((three / 5000.0 - 1.0).abs() < 0.05, "{three}");
+}
+
 #[test]
 fn a_zero_field_leaves_the_scene_as_it_is_without_the_block() {
     let mut a = droplet(r#""susceptibility": 2, "applied_field": [0, 0, 0]"#);
@@ -231,11 +274,11 @@ fn bad_magnetic_input_is_refused_with_its_path() {
     let (path, message) = refusal(r#""susceptibility": 1, "applied_field": 1000"#, "");
     assert_eq!(path, at("applied_field"), "{message}");
     assert!(message.contains("[x, y, z]"), "{message}");
-    // No periodic images of the field.
+    // A point magnet has no periodic images.
     let (path, message) = refusal(
-        r#""susceptibility": 1, "applied_field": [0, 1000, 0]"#,
+        r#""susceptibility": 1, "magnet_moment": [0, 1, 0], "magnet_position": [0.003, 0.05, 0.003]"#,
         r#", "periodic": { "x": [0, 0.006] }"#,
     );
-    assert_eq!(path, "materials.ferro.magnetic", "{message}");
+    assert_eq!(path, at("magnet_moment"), "{message}");
     assert!(message.contains("periodic"), "{message}");
 }

@@ -12,8 +12,11 @@
 //!    first term from the magnet (a uniform field pulls on nothing), the second between the
 //!    particles, both sums by the octree ([`super::tree`]) or directly; a_i += F_i/m_i.
 //!
-//! The magnetic sums have no periodic images, so a periodic domain is refused. A scene whose
-//! fields are all zero skips the stage: its particles move as if the block were absent.
+//! In a periodic domain the sums also run over `periodic_images` copies of the domain on each
+//! side along each periodic axis, as sources: the dipole sum over a periodic layer converges only
+//! as 1/distance, so the copies stand for the layer's far parts (a point magnet, which would need
+//! images of its own, is refused there). A scene whose fields are all zero skips the stage: its
+//! particles move as if the block were absent.
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -23,6 +26,7 @@ use super::{tree, Magnetisation, Settings, Sums};
 use crate::field::{FieldKind, FieldSpec, FieldValues};
 use crate::params::{Args, MethodSpec, Param, ParamError, Range};
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::report::{ErrorKind, ReportSpec, SolveReport};
 use crate::stage::{
     ByMaterial, Force, Install, MaterialInfo, MaterialMethod, Refusal, SlotSpec, Stage, StageRun,
@@ -92,6 +96,12 @@ pub const SPEC: MethodSpec = MethodSpec {
             100,
             1,
             "Most CG iterations of the magnetisation solve per step.",
+        ),
+        Param::count(
+            "periodic_images",
+            2,
+            1,
+            "In a periodic domain, copies of the domain summed on each side along each periodic axis.",
         ),
     ],
 };
@@ -193,17 +203,19 @@ fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
         at: v("magnet_position"),
         ramp: a.real("ramp_time"),
     };
-    let (opening, tolerance, max_iterations) = (
+    let (opening, tolerance, max_iterations, images) = (
         a.real("opening"),
         a.real("tolerance"),
         a.count("max_iterations"),
+        a.count("periodic_images"),
     );
     Ok(Box::new(move |b, setup, index| {
         let stage = b.force(|| Magnetism {
             opening,
             tolerance,
             max_iterations,
-            periodic: setup.periodic.any(),
+            images,
+            periodic: *setup.periodic,
             ..Default::default()
         });
         stage.by_material.set(index, setup.materials.len(), coef);
@@ -211,6 +223,7 @@ fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
         stage.opening = stage.opening.min(opening);
         stage.tolerance = stage.tolerance.min(tolerance);
         stage.max_iterations = stage.max_iterations.max(max_iterations);
+        stage.images = stage.images.max(images);
     }))
 }
 
@@ -221,7 +234,8 @@ pub struct Magnetism {
     opening: f64,
     tolerance: f64,
     max_iterations: u32,
-    periodic: bool,
+    images: u32,
+    periodic: Periodic,
     /// m_i of the last solve per particle (A·m²): the next solve's warm start.
     moment: Vec<DVec3>,
     /// M_i and H_i of the last solve per particle, for the frames.
@@ -281,12 +295,15 @@ impl Stage for Magnetism {
                 None => ParamError::block(message),
             },
         };
-        if self.periodic {
-            let m = self.by_material.iter().next().map_or(0, |(m, _)| m);
+        if let Some((m, _)) = self
+            .by_material
+            .iter()
+            .find(|(_, c)| self.periodic.any() && c.magnet != DVec3::ZERO)
+        {
             return Err(refuse(
                 m,
-                None,
-                "a magnetic fluid in a periodic domain is not supported (the field sums have no periodic images): remove simulation.periodic".into(),
+                Some("magnet_moment"),
+                "expected no point magnet in a periodic domain (it would need periodic images of its own): use applied_field, or remove simulation.periodic".into(),
             ));
         }
         // A point magnet within the support 2h̃ = 2d of a magnetic particle: its field there is
@@ -381,13 +398,16 @@ impl Force for Magnetism {
         let warm: Option<Vec<DVec3>> = (self.moment.len() == p.len())
             .then(|| members.iter().map(|&i| self.moment[i]).collect());
         let ht = ctx.spacing as f64;
+        let sources = self.with_images(&x);
         let tree = (self.opening > 0.0).then(|| {
-            run.profile
-                .time("non-pressure forces/magnetism/tree", || tree::Tree::new(&x))
+            run.profile.time("non-pressure forces/magnetism/tree", || {
+                tree::Tree::new(&sources)
+            })
         });
+        let n = x.len();
         let sums = match &tree {
-            Some(t) => Sums::Tree(t, self.opening),
-            None => Sums::Direct(&x),
+            Some(t) => Sums::Tree(t, self.opening, n),
+            None => Sums::Direct(&sources, n),
         };
         let settings = Settings {
             smoothing: ht,
@@ -436,6 +456,35 @@ impl Force for Magnetism {
             self.field[i] = real3(h[k]);
             p.a[i] += real3(forces[k] / p.mass[i] as f64);
         }
+    }
+}
+
+impl Magnetism {
+    /// `x` followed by its copies shifted by whole periods, up to `images` on each side along
+    /// each periodic axis (copy after copy).
+    fn with_images(&self, x: &[DVec3]) -> Vec<DVec3> {
+        let per = &self.periodic;
+        let k = self.images as i32;
+        let range = |a: usize| if per.is_periodic(a) { -k..=k } else { 0..=0 };
+        let period = DVec3::new(
+            per.length(0) as f64,
+            per.length(1) as f64,
+            per.length(2) as f64,
+        );
+        let mut shifts = vec![DVec3::ZERO];
+        for i in range(0) {
+            for j in range(1) {
+                for l in range(2) {
+                    if (i, j, l) != (0, 0, 0) {
+                        shifts.push(DVec3::new(i as f64, j as f64, l as f64) * period);
+                    }
+                }
+            }
+        }
+        shifts
+            .iter()
+            .flat_map(|&s| x.iter().map(move |&p| p + s))
+            .collect()
     }
 }
 

@@ -141,8 +141,13 @@ pub fn pair_force(r: DVec3, s: DVec3, t: DVec3, ht: f64) -> DVec3 {
 /// The Kelvin force on each magnet from every other: the direct O(N²) sum, sources in order
 /// (the reference of the octree's; the applied field's μ₀ (m·∇)H_ext is the caller's).
 pub fn forces(x: &[DVec3], moment: &[DVec3], ht: f64) -> Vec<DVec3> {
+    forces_at(x, moment, ht, x.len())
+}
+
+/// [`forces`] on the first `targets` magnets only.
+pub fn forces_at(x: &[DVec3], moment: &[DVec3], ht: f64, targets: usize) -> Vec<DVec3> {
     use rayon::prelude::*;
-    (0..x.len())
+    (0..targets.min(x.len()))
         .into_par_iter()
         .map(|i| {
             let t = moment[i];

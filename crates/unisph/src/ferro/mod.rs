@@ -113,8 +113,8 @@ fn dot(a: &[DVec3], b: &[DVec3]) -> f64 {
     parts.iter().sum()
 }
 
-/// (K m)_i = Σ_j K(x_i − x_j) m_j over every particle j: the direct O(N²) sum, j in order (the
-/// reference of [`tree`]).
+/// (K m)_i = Σ_j K(x_i − x_j) m_j over every particle j, for the first `out.len()` particles:
+/// the direct O(N²) sum, j in order (the reference of [`tree`]).
 pub fn direct_field(x: &[DVec3], m: &[DVec3], ht: f64, out: &mut [DVec3]) {
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
         let mut sum = DVec3::ZERO;
@@ -140,18 +140,19 @@ pub struct Settings {
 }
 
 /// The sums over all magnets at a fixed set of positions: the direct O(N²) ones (the
-/// reference) or the octree's with an opening parameter.
+/// reference) or the octree's with an opening parameter. The first `targets` positions are the
+/// magnets; any after them are their periodic images, copy after copy in the same order, which
+/// carry the same moments and act as sources only.
 pub enum Sums<'a> {
-    Direct(&'a [DVec3]),
-    Tree(&'a tree::Tree, f64),
+    Direct(&'a [DVec3], usize),
+    Tree(&'a tree::Tree, f64, usize),
 }
 
 impl Sums<'_> {
-    /// How many positions.
+    /// How many magnets.
     pub fn len(&self) -> usize {
         match self {
-            Sums::Direct(x) => x.len(),
-            Sums::Tree(t, _) => t.len(),
+            Sums::Direct(_, n) | Sums::Tree(_, _, n) => *n,
         }
     }
 
@@ -159,19 +160,33 @@ impl Sums<'_> {
         self.len() == 0
     }
 
-    /// (K m)_i at each position (A/m), smoothing length `ht`.
+    /// The moments of the magnets and of their images.
+    fn spread<'m>(&self, m: &'m [DVec3]) -> std::borrow::Cow<'m, [DVec3]> {
+        let sources = match self {
+            Sums::Direct(x, _) => x.len(),
+            Sums::Tree(t, _, _) => t.len(),
+        };
+        if sources == m.len() {
+            return m.into();
+        }
+        m.iter().copied().cycle().take(sources).collect()
+    }
+
+    /// (K m)_i at each magnet (A/m), smoothing length `ht`.
     pub fn field(&self, m: &[DVec3], ht: f64, out: &mut [DVec3]) {
+        let all = self.spread(m);
         match self {
-            Sums::Direct(x) => direct_field(x, m, ht, out),
-            Sums::Tree(t, opening) => out.copy_from_slice(&t.field(m, ht, *opening)),
+            Sums::Direct(x, _) => direct_field(x, &all, ht, out),
+            Sums::Tree(t, opening, n) => out.copy_from_slice(&t.field_at(&all, ht, *opening, *n)),
         }
     }
 
     /// The Kelvin force between the magnets on each (N).
     pub fn forces(&self, m: &[DVec3], ht: f64) -> Vec<DVec3> {
+        let all = self.spread(m);
         match self {
-            Sums::Direct(x) => kelvin::forces(x, m, ht),
-            Sums::Tree(t, opening) => t.forces(m, ht, *opening),
+            Sums::Direct(x, n) => kelvin::forces_at(x, &all, ht, *n),
+            Sums::Tree(t, opening, n) => t.forces_at(&all, ht, *opening, *n),
         }
     }
 }
@@ -191,7 +206,7 @@ pub fn magnetise(
         Some(opening) => {
             let tree = tree::Tree::new(x);
             solve(
-                &Sums::Tree(&tree, opening),
+                &Sums::Tree(&tree, opening, x.len()),
                 volume,
                 chi,
                 applied,
@@ -199,7 +214,14 @@ pub fn magnetise(
                 settings,
             )
         }
-        None => solve(&Sums::Direct(x), volume, chi, applied, warm, settings),
+        None => solve(
+            &Sums::Direct(x, x.len()),
+            volume,
+            chi,
+            applied,
+            warm,
+            settings,
+        ),
     }
 }
 

@@ -177,19 +177,35 @@ impl Tree {
     /// (K m)_i at each of the tree's points: the smooth-magnet field of all moments `m`, with
     /// opening parameter `opening` and smoothing length `ht`.
     pub fn field(&self, m: &[DVec3], ht: f64, opening: f64) -> Vec<DVec3> {
-        self.walk(m, 2.0 * ht, opening, |x, _, far, sources| match far {
-            Some(c) => expansion(x, c),
-            None => sources
-                .filter(|&(_, mj)| mj != DVec3::ZERO)
-                .map(|(xj, mj)| field_of(x - xj, mj, ht))
-                .sum(),
-        })
+        self.field_at(m, ht, opening, self.len())
+    }
+
+    /// [`Tree::field`] at the points of index below `targets` only.
+    pub fn field_at(&self, m: &[DVec3], ht: f64, opening: f64, targets: usize) -> Vec<DVec3> {
+        self.walk(
+            m,
+            2.0 * ht,
+            opening,
+            targets,
+            |x, _, far, sources| match far {
+                Some(c) => expansion(x, c),
+                None => sources
+                    .filter(|&(_, mj)| mj != DVec3::ZERO)
+                    .map(|(xj, mj)| field_of(x - xj, mj, ht))
+                    .sum(),
+            },
+        )
     }
 
     /// The Kelvin force between the magnets of moments `m` on each of the tree's points: the
     /// smooth magnets' pair force within reach of a cell, its first-order expansion beyond.
     pub fn forces(&self, m: &[DVec3], ht: f64, opening: f64) -> Vec<DVec3> {
-        self.walk(m, 4.0 * ht, opening, |x, t, far, sources| {
+        self.forces_at(m, ht, opening, self.len())
+    }
+
+    /// [`Tree::forces`] on the points of index below `targets` only.
+    pub fn forces_at(&self, m: &[DVec3], ht: f64, opening: f64, targets: usize) -> Vec<DVec3> {
+        self.walk(m, 4.0 * ht, opening, targets, |x, t, far, sources| {
             if t == DVec3::ZERO {
                 return DVec3::ZERO;
             }
@@ -208,8 +224,9 @@ impl Tree {
     /// the leaf's (x_j, m_j))` (the target itself included: its pair terms vanish). The targets
     /// of one leaf walk the tree together: a cell is taken whole when no point of it lies within
     /// `reach` of the leaf's cube and its side is below `opening` × the least distance from a
-    /// point of that cube to the cell's centre.
-    fn walk<F>(&self, m: &[DVec3], reach: f64, opening: f64, visit: F) -> Vec<DVec3>
+    /// point of that cube to the cell's centre. Only the points of index below `targets` are
+    /// summed for (the others are sources only).
+    fn walk<F>(&self, m: &[DVec3], reach: f64, opening: f64, targets: usize, visit: F) -> Vec<DVec3>
     where
         F: Fn(DVec3, DVec3, Option<&Moments>, &mut dyn Iterator<Item = (DVec3, DVec3)>) -> DVec3
             + Sync,
@@ -217,7 +234,12 @@ impl Tree {
         let ms: Vec<DVec3> = self.order.iter().map(|&i| m[i as usize]).collect();
         let moments = self.moments(&ms);
         let xs = &self.x;
-        let leaves: Vec<&Node> = self.nodes.iter().filter(|n| n.count == 0).collect();
+        let wanted = |k: usize| (self.order[k] as usize) < targets;
+        let leaves: Vec<&Node> = self
+            .nodes
+            .iter()
+            .filter(|n| n.count == 0 && (n.start as usize..n.end as usize).any(wanted))
+            .collect();
         let sums: Vec<Vec<DVec3>> = leaves
             .par_iter()
             .map_init(Vec::new, |stack, leaf| {
@@ -235,12 +257,12 @@ impl Tree {
                         .length();
                     if gap > reach && node.side < opening * (between.length() - radius) {
                         let cell = Some(&moments[c as usize]);
-                        for (s, k) in sum.iter_mut().zip(targets.clone()) {
+                        for (s, k) in sum.iter_mut().zip(targets.clone()).filter(|p| wanted(p.1)) {
                             *s += visit(xs[k] - node.centre, ms[k], cell, &mut std::iter::empty());
                         }
                     } else if node.count == 0 {
                         let range = node.start as usize..node.end as usize;
-                        for (s, k) in sum.iter_mut().zip(targets.clone()) {
+                        for (s, k) in sum.iter_mut().zip(targets.clone()).filter(|p| wanted(p.1)) {
                             let mut sources = xs[range.clone()]
                                 .iter()
                                 .copied()
@@ -260,9 +282,11 @@ impl Tree {
         for (leaf, sum) in leaves.iter().zip(&sums) {
             sorted[leaf.start as usize..leaf.end as usize].copy_from_slice(sum);
         }
-        let mut out = vec![DVec3::ZERO; self.x.len()];
+        let mut out = vec![DVec3::ZERO; targets.min(self.x.len())];
         for (&i, &f) in self.order.iter().zip(&sorted) {
-            out[i as usize] = f;
+            if let Some(o) = out.get_mut(i as usize) {
+                *o = f;
+            }
         }
         out
     }
