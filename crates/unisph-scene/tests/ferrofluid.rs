@@ -204,6 +204,128 @@ fn a_periodic_layer_is_magnetised_as_an_infinite_one() {
     assert!((three / 5000.0 - 1.0).abs() < 0.05, "{three}");
 }
 
+/// The Rosensweig layer: METHODS.md §12's set (ρ 1200 kg/m³, σ 0.03 N/m, χ = 1: λ_c =
+/// 2π √(σ/(ρ g)) = 10.0 mm, M_c² = (2/μ₀)(1 + 1/μ_r) √(ρ g σ), H₀,c = M_c (1 + 1/χ) =
+/// 13.4 kA/m), a layer 5 mm deep on a floor, periodic over L = 4 λ_c along x and z (an
+/// infinite layer: a finite dish's edges draw the field and spike first), d = 1.25 mm (8
+/// particles per λ_c), ν = 10⁻⁵ m²/s, the field `factor` × H₀,c ramped up over 20 ms. Akinci's
+/// coefficient is 0.005 N/m: its droplets oscillate as a surface tension about 6 times larger
+/// (the note of issue 24), 0.03 N/m. Every 20 ms to `end`, of the height field (each lattice
+/// column's top particle): the RMS of its Fourier modes of wavelength ≥ λ_c/2 (|k| ≤ 8 in 2π/L:
+/// the pattern, not the particles' jitter) and the |k| of its largest mode.
+fn rosensweig(factor: f64, end: f64) -> Vec<(f64, usize)> {
+    let (d, l, depth): (f64, f64, f64) = (0.00125, 0.04, 0.005);
+    let (rho, g, sigma, chi): (f64, f64, f64, f64) = (1200.0, 9.81, 0.03, 1.0);
+    let mu_r = 1.0 + chi;
+    let mc = (2.0 / MU0 * (1.0 + 1.0 / mu_r) * (rho * g * sigma).sqrt()).sqrt();
+    let hc = mc * (1.0 + 1.0 / chi);
+    assert!((hc / 13396.0 - 1.0).abs() < 1e-3, "H₀,c {hc}");
+    let mut w = common::scene(&format!(
+        r#"{{
+  "simulation": {{ "particle_radius": {r}, "end_time": 1, "pressure": {{ "method": "dfsph" }},
+                  "periodic": {{ "x": [0, {l}], "z": [0, {l}] }} }},
+  "materials": {{ "ferro": {{ "density": {rho},
+    "viscosity": {{ "method": "standard", "dynamic_viscosity": 0.012 }},
+    "surface_tension": {{ "method": "akinci2013", "surface_tension": 0.005 }},
+    "magnetic": {{ "method": "huang2019", "susceptibility": {chi}, "applied_field": [0, {h}, 0],
+                   "ramp_time": 0.02, "periodic_images": 1 }} }} }},
+  "objects": [{{ "type": "fluid_block", "material": "ferro", "min": [0, 0, 0], "max": [{l}, {depth}, {l}] }},
+              {{ "type": "wall_block", "min": [0, {floor}, 0], "max": [{l}, 0, {l}] }}]
+}}"#,
+        r = d / 2.0,
+        h = factor * hc,
+        floor = -3.0 * d
+    ))
+    .world;
+    let n = (l / d).round() as usize;
+    let pattern = |w: &World| {
+        let mut h = vec![f64::NEG_INFINITY; n * n];
+        for x in &w.particles.x {
+            let (i, k) = ((x.x as f64 / d) as usize, (x.z as f64 / d) as usize);
+            let c = &mut h[i.min(n - 1) * n + k.min(n - 1)];
+            *c = c.max(x.y as f64);
+        }
+        // |ĥ(k)|² over the integer wavevectors, summed per |k| rounded (Parseval: the RMS of
+        // the modes in a band is √(Σ|ĥ|²)/n²).
+        let mut power = vec![0.0; n];
+        let wrap = |q: usize| {
+            if q <= n / 2 {
+                q as f64
+            } else {
+                q as f64 - n as f64
+            }
+        };
+        for a in 0..n {
+            for b in 0..n {
+                let (ka, kb) = (wrap(a), wrap(b));
+                let k = (ka * ka + kb * kb).sqrt().round() as usize;
+                if k == 0 || k >= n / 2 {
+                    continue;
+                }
+                let (mut re, mut im) = (0.0, 0.0);
+                for i in 0..n {
+                    for j in 0..n {
+                        let phase =
+                            2.0 * std::f64::consts::PI * (ka * i as f64 + kb * j as f64) / n as f64;
+                        re += h[i * n + j] * phase.cos();
+                        im -= h[i * n + j] * phase.sin();
+                    }
+                }
+                power[k] += re * re + im * im;
+            }
+        }
+        let band = power[..=6].iter().sum::<f64>().sqrt() / (n * n) as f64;
+        let peak = (1..n / 2)
+            .max_by(|&a, &b| power[a].total_cmp(&power[b]))
+            .unwrap_or(0);
+        (band, peak)
+    };
+    let mut out = Vec::new();
+    while w.time < end - 1e-9 {
+        let next = w.time + 0.02;
+        while w.time < next - 1e-9 {
+            w.step((next - w.time) as unisph::Real)
+                .unwrap_or_else(|e| panic!("{e}"));
+        }
+        out.push(pattern(&w));
+    }
+    out
+}
+
+#[test]
+fn the_rosensweig_instability_sets_in_between_0_9_and_1_2_of_the_critical_field() {
+    // After the ramp both layers ripple at the scale of the particles (the pattern below holds
+    // |k| ≤ 6, λ ≥ 6.7 mm: a tenth of a spacing of it comes from that jitter). Below onset
+    // (0.9 H₀,c) the pattern stays below a fifth of a spacing RMS and decays from 0.12 s on. At
+    // 1.2 H₀,c it grows past 0.4 spacings, more than doubling from 0.12 s to 0.2 s, and the
+    // wavelength L/k of the spectrum's peak is within 15 % of λ_c (L = 4 λ_c: k = 4; the
+    // neighbours k = 3 and 5 are 33 % and 20 % off). The fastest-growing mode of the linear
+    // theory at 1.2 H₀,c is near 1.7 k_c: the pattern coarsens to k_c as it grows.
+    let d = 0.00125;
+    let (flat, spiky) = (rosensweig(0.9, 0.2), rosensweig(1.2, 0.2));
+    let show = |v: &[(f64, usize)]| {
+        v.iter()
+            .map(|&(h, k)| format!("{:.3} d (k {k})", h / d))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    println!("pattern RMS every 20 ms: 0.9 H₀,c: {}", show(&flat));
+    println!("1.2 H₀,c: {}", show(&spiky));
+    let at = |v: &[(f64, usize)], t: f64| v[(t / 0.02).round() as usize - 1];
+    assert!(flat.iter().all(|&(h, _)| h < 0.2 * d), "0.9 H₀,c: {flat:?}");
+    assert!(at(&flat, 0.2).0 < at(&flat, 0.12).0, "0.9 H₀,c: {flat:?}");
+    let (h, k) = at(&spiky, 0.2);
+    assert!(
+        h > 0.4 * d && h > 2.0 * at(&spiky, 0.12).0,
+        "1.2 H₀,c: {spiky:?}"
+    );
+    let wavelength = 0.04 / k as f64;
+    assert!(
+        (wavelength / 0.01 - 1.0).abs() < 0.15,
+        "λ = {wavelength} m (k = {k})"
+    );
+}
+
 #[test]
 fn a_zero_field_leaves_the_scene_as_it_is_without_the_block() {
     let mut a = droplet(r#""susceptibility": 2, "applied_field": [0, 0, 0]"#);
