@@ -58,12 +58,13 @@ fn run(scene: &Path, end_time: &str, threads: &str, out: &Path) -> (u64, usize) 
 
 /// (scene file, end time): each long enough for at least one Z-order reorder after the first
 /// (100 steps), so that every method's state is permuted at least once.
-const CASES: [(&str, &str); 13] = [
+const CASES: [(&str, &str); 14] = [
     ("box_stack.json", "0.5"),
     ("cantilever.json", "0.25"),
     ("dam_break.json", "0.1"),
     ("dam_break_dfsph.json", "0.5"),
     ("elastic_cubes_into_water.json", "0.5"),
+    ("ferrofluid_hedgehog.json", "0.03"),
     ("floating_boxes.json", "0.3"),
     ("folding_bar.json", "0.5"),
     ("honey_coiling.json", "0.5"),
