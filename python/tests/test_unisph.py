@@ -603,3 +603,29 @@ def test_render_returns_a_png_of_the_particles_and_jupyter_shows_it(tmp_path):
         sim.render(size=(4, 4))
     with pytest.raises(ValueError, match="fov: expected"):
         sim.render(fov=0.0)
+
+
+def test_magnetisation_and_field_reach_numpy():
+    # A 6^3 block of ferrofluid (chi = 1) in 10^4 A/m along z: every particle magnetised along
+    # the field, the mean near the sphere's 3 chi/(3 + chi) H0 = 7500 A/m (a cube's mean
+    # demagnetising factor is 1/3; 7065 at this resolution in the Rust test), and the field H
+    # inside below H0 (demagnetisation); a non-positive susceptibility is a SceneError naming it.
+    scene = free_block()
+    scene["materials"]["water"]["magnetic"] = {
+        "method": "huang2019",
+        "susceptibility": 1,
+        "applied_field": [0, 0, 1e4],
+    }
+    sim = unisph.Simulation.from_dict(scene)
+    assert {"magnetisation", "magnetic_field"} <= set(sim.fields)
+    sim.step()
+    m, h = sim.field("magnetisation"), sim.field("magnetic_field")
+    assert m.shape == (sim.particle_count, 3) and h.shape == m.shape
+    assert (m[:, 2] > 0).all()
+    assert abs(m[:, 2].mean() / 7500 - 1) < 0.1, m[:, 2].mean()
+    # Near the corners the demagnetising field bends M; over the cube the bends cancel.
+    assert np.abs(m[:, :2].mean(axis=0)).max() < 1e-3 * m[:, 2].mean()
+    assert 0 < h[:, 2].mean() < 1e4, h[:, 2].mean()
+    scene["materials"]["water"]["magnetic"]["susceptibility"] = 0
+    with pytest.raises(unisph.SceneError, match=r"materials\.water\.magnetic\.susceptibility"):
+        unisph.Simulation.from_dict(scene)

@@ -1325,6 +1325,80 @@ fn granular_scenes_with_bad_parameters_are_refused() {
     }
 }
 
+const FERRO: &str = r#"{
+  "simulation": { "particle_radius": 0.0005, "end_time": 0.001, "pressure": { "method": "dfsph" } },
+  "materials": {
+    "ferro": { "density": 1200,
+      "magnetic": { "method": "huang2019", "susceptibility": 1, "applied_field": [0, 10000, 0] } }
+  },
+  "objects": [
+    { "type": "fluid_block", "material": "ferro", "min": [0, 0, 0], "max": [0.005, 0.005, 0.005] }
+  ]
+}"#;
+
+#[test]
+fn ferrofluid_scenes_with_bad_parameters_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let var = |from: &str, to: &str| {
+        assert!(FERRO.contains(from), "{from}");
+        FERRO.replacen(from, to, 1)
+    };
+    let chi = |v: &str| {
+        var(
+            r#""susceptibility": 1"#,
+            &format!(r#""susceptibility": {v}"#),
+        )
+    };
+    let field = |v: &str| {
+        var(
+            r#""applied_field": [0, 10000, 0]"#,
+            &format!(r#""applied_field": {v}"#),
+        )
+    };
+    let cases: Vec<(&str, String, Vec<&str>)> = vec![
+        (
+            "susceptibility_zero",
+            chi("0"),
+            vec!["materials.ferro.magnetic.susceptibility", "> 0", "found 0"],
+        ),
+        (
+            "susceptibility_negative",
+            chi("-2"),
+            vec!["materials.ferro.magnetic.susceptibility", "found -2"],
+        ),
+        (
+            "field_not_finite",
+            field("[0, 1e999, 0]"),
+            vec!["materials.ferro.magnetic.applied_field", "finite"],
+        ),
+        (
+            "field_not_a_vector",
+            field("[0, 10000]"),
+            vec!["materials.ferro.magnetic.applied_field", "[x, y, z]"],
+        ),
+        (
+            "magnet_inside",
+            field(
+                r#"[0, 0, 0], "magnet_moment": [0, 1, 0], "magnet_position": [0.0025, 0.0025, 0.0025]"#,
+            ),
+            vec![
+                "materials.ferro.magnetic.magnet_position",
+                "outside the magnetic fluid",
+            ],
+        ),
+    ];
+    assert_refused(dir.path(), &cases);
+    let path = dir.path().join("valid.json");
+    std::fs::write(&path, FERRO).unwrap();
+    let out = unisph(&["check", path.to_str().unwrap()]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 // Issue 23, defects 12–14 and 16: the output folder of a run, and a result that is physically
 // meaningless.
 #[test]
