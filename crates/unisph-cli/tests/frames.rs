@@ -64,7 +64,7 @@ const CASES: [(&str, &str); 14] = [
     ("dam_break.json", "0.1"),
     ("dam_break_dfsph.json", "0.5"),
     ("elastic_cubes_into_water.json", "0.5"),
-    ("ferrofluid_hedgehog.json", "0.03"),
+    ("ferrofluid_droplet_on_magnet.json", "0.08"),
     ("floating_boxes.json", "0.3"),
     ("folding_bar.json", "0.5"),
     ("honey_coiling.json", "0.5"),
