@@ -345,9 +345,20 @@ impl Stage for Magnetism {
     fn estimated_bytes(&self, p: &Particles, _: &crate::stage::Sizes) -> usize {
         // Kept: m (24 B), M and H (2 × 12 B) per particle. While a step solves, per magnetic
         // particle: position, volume, χ, H_ext, warm start, the CG's seven vectors and two
-        // diagonals, the forces, the octree's copy and node share: about 380 B.
+        // diagonals, the forces (about 250 B); per source (the particle and each periodic
+        // copy): its position twice, its moment and its share of the octree's nodes (about
+        // 150 B).
         let members = self.by_material.members(&p.material);
-        p.len() * 48 + members * 380
+        let copies: usize = (0..3)
+            .map(|a| {
+                if self.periodic.is_periodic(a) {
+                    2 * self.images as usize + 1
+                } else {
+                    1
+                }
+            })
+            .product();
+        p.len() * 48 + members * (250 + 150 * copies)
     }
 
     fn reports(&self) -> &'static [ReportSpec] {
