@@ -239,7 +239,8 @@ fn rosensweig(factor: f64, end: f64) -> Vec<(f64, usize)> {
     .world;
     let n = (l / d).round() as usize;
     let pattern = |w: &World| {
-        let mut h = vec![f64::NEG_INFINITY; n * n];
+        // A column the fluid has left shows the floor.
+        let mut h = vec![0.0f64; n * n];
         for x in &w.particles.x {
             let (i, k) = ((x.x as f64 / d) as usize, (x.z as f64 / d) as usize);
             let c = &mut h[i.min(n - 1) * n + k.min(n - 1)];
@@ -297,12 +298,13 @@ fn the_rosensweig_instability_sets_in_between_0_9_and_1_2_of_the_critical_field(
     // After the ramp both layers ripple at the scale of the particles (the pattern below holds
     // |k| ≤ 6, λ ≥ 6.7 mm: a tenth of a spacing of it comes from that jitter). Below onset
     // (0.9 H₀,c) the pattern stays below a fifth of a spacing RMS and decays from 0.12 s on. At
-    // 1.2 H₀,c it grows past 0.4 spacings, more than doubling from 0.12 s to 0.2 s, and the
-    // wavelength L/k of the spectrum's peak is within 15 % of λ_c (L = 4 λ_c: k = 4; the
-    // neighbours k = 3 and 5 are 33 % and 20 % off). The fastest-growing mode of the linear
-    // theory at 1.2 H₀,c is near 1.7 k_c: the pattern coarsens to k_c as it grows.
+    // 1.2 H₀,c it grows past 0.4 spacings, more than doubling from 0.12 s to 0.2 s, and at
+    // 0.4 s the wavelength L/k of the spectrum's peak is within 15 % of λ_c (L = 4 λ_c: k = 4;
+    // the neighbours k = 3 and 5 are 33 % and 20 % off). The fastest-growing mode of the linear
+    // theory at 1.2 H₀,c is 1.73 k_c (k ≈ 7): the pattern starts near it (k = 6 to 0.24 s)
+    // and coarsens to k_c (k = 4 from 0.30 s on).
     let d = 0.00125;
-    let (flat, spiky) = (rosensweig(0.9, 0.2), rosensweig(1.2, 0.2));
+    let (flat, spiky) = (rosensweig(0.9, 0.2), rosensweig(1.2, 0.4));
     let show = |v: &[(f64, usize)]| {
         v.iter()
             .map(|&(h, k)| format!("{:.3} d (k {k})", h / d))
@@ -314,11 +316,12 @@ fn the_rosensweig_instability_sets_in_between_0_9_and_1_2_of_the_critical_field(
     let at = |v: &[(f64, usize)], t: f64| v[(t / 0.02).round() as usize - 1];
     assert!(flat.iter().all(|&(h, _)| h < 0.2 * d), "0.9 H₀,c: {flat:?}");
     assert!(at(&flat, 0.2).0 < at(&flat, 0.12).0, "0.9 H₀,c: {flat:?}");
-    let (h, k) = at(&spiky, 0.2);
+    let h = at(&spiky, 0.2).0;
     assert!(
         h > 0.4 * d && h > 2.0 * at(&spiky, 0.12).0,
         "1.2 H₀,c: {spiky:?}"
     );
+    let k = at(&spiky, 0.4).1;
     let wavelength = 0.04 / k as f64;
     assert!(
         (wavelength / 0.01 - 1.0).abs() < 0.15,

@@ -37,10 +37,10 @@ fn bench(c: &mut Criterion) {
         let (x, m) = ball(n, d);
         group.throughput(Throughput::Elements(x.len() as u64));
         group.bench_with_input(BenchmarkId::new("tree", n), &n, |b, _| {
-            b.iter(|| tree::Tree::new(&x).field(&m, d, tree::DEFAULT_OPENING))
+            b.iter(|| tree::Tree::new(&x, d).field(&m, d, tree::DEFAULT_OPENING))
         });
         group.bench_with_input(BenchmarkId::new("tree force", n), &n, |b, _| {
-            b.iter(|| tree::Tree::new(&x).forces(&m, d, tree::DEFAULT_OPENING))
+            b.iter(|| tree::Tree::new(&x, d).forces(&m, d, tree::DEFAULT_OPENING))
         });
         if n <= 20_000 {
             let mut out = vec![DVec3::ZERO; x.len()];

@@ -412,7 +412,7 @@ impl Force for Magnetism {
         let sources = self.with_images(&x);
         let tree = (self.opening > 0.0).then(|| {
             run.profile.time("non-pressure forces/magnetism/tree", || {
-                tree::Tree::new(&sources)
+                tree::Tree::new(&sources, ht)
             })
         });
         let n = x.len();

@@ -204,7 +204,7 @@ pub fn magnetise(
 ) -> Magnetisation {
     match settings.opening {
         Some(opening) => {
-            let tree = tree::Tree::new(x);
+            let tree = tree::Tree::new(x, settings.smoothing);
             solve(
                 &Sums::Tree(&tree, opening, x.len()),
                 volume,

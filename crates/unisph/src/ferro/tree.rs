@@ -23,9 +23,10 @@ use super::field_of;
 const LEAF: usize = 16;
 
 /// The opening parameter θ a scene gets by default. RMS relative error from the direct sums
-/// and time on a 20 000-magnet blob (this file's test, 2 threads): θ = 0.5: field 9.2e-4
-/// (0.19 s), force 2.9e-3 (0.43 s); 0.6: 1.5e-3 (0.15 s), 5.0e-3 (0.39 s); 0.7: 2.5e-3
-/// (0.11 s), 9.7e-3 (0.27 s).
+/// and time on a 20 000-magnet blob (this file's test, 2 threads): θ = 0.5: field 4.3e-4
+/// (0.27 s), force 1.4e-3 (0.70 s); 0.6: 9.1e-4 (0.21 s), 3.4e-3 (0.50 s); 0.7: 1.8e-3
+/// (0.17 s), 6.0e-3 (0.47 s); 0.8: 4.5e-3 (0.12 s), 1.7e-2 (0.44 s). The force's reach of 4h̃
+/// keeps it mostly near field, so a larger θ saves it little.
 pub const DEFAULT_OPENING: f64 = 0.6;
 
 /// A cube of the octree: its magnets are `order[start..end]`; children (if any) are
@@ -61,18 +62,30 @@ pub struct Tree {
 }
 
 impl Tree {
-    /// The octree of the points `x` (cells split until they hold at most [`LEAF`]).
-    pub fn new(x: &[DVec3]) -> Self {
+    /// The octree of the points `x` at spacing `spacing` (cells split until they hold at most
+    /// [`LEAF`]). The root's side is `spacing` × 2^k: at any N, a cell of side 2 × `spacing`
+    /// holds about 8 points at that spacing and its parent 64, so the leaves are alike. With the
+    /// side fitted to the points' extent instead, the leaves held 3 to 13 points by how N fell
+    /// between the levels, and the time per point moved by 2× between sizes.
+    pub fn new(x: &[DVec3], spacing: f64) -> Self {
         let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
         for &p in x {
             lo = lo.min(p);
             hi = hi.max(p);
         }
-        let side = if x.is_empty() {
+        let extent = if x.is_empty() {
             1.0
         } else {
             (hi - lo).max_element().max(1e-12) * (1.0 + 1e-9)
         };
+        let mut side = if spacing > 0.0 && spacing.is_finite() {
+            spacing
+        } else {
+            extent
+        };
+        while side < extent {
+            side *= 2.0;
+        }
         let mut tree = Tree {
             nodes: vec![Node {
                 centre: (lo + hi) * 0.5,
@@ -502,7 +515,7 @@ mod tests {
         let (x, m) = blob(d);
         let n = x.len();
         assert!(n > 19_000, "{n}");
-        let tree = Tree::new(&x);
+        let tree = Tree::new(&x, d);
         let mut exact = vec![DVec3::ZERO; n];
         super::super::direct_field(&x, &m, d, &mut exact);
         let field = rms(&tree.field(&m, d, DEFAULT_OPENING), &exact);
