@@ -329,6 +329,58 @@ fn the_rosensweig_instability_sets_in_between_0_9_and_1_2_of_the_critical_field(
     );
 }
 
+/// The uniform magnetisation M of a Langevin sphere (M_s `ms`, initial susceptibility `chi`) in
+/// a uniform field `h0`: M = M_s L(3χ H/M_s) with the inside field H = H₀ − M/3, by bisection.
+fn langevin_sphere(h0: f64, chi: f64, ms: f64) -> f64 {
+    let langevin = |xi: f64| 1.0 / xi.tanh() - 1.0 / xi;
+    let (mut lo, mut hi) = (0.0, ms);
+    for _ in 0..100 {
+        let m = 0.5 * (lo + hi);
+        let h = h0 - m / 3.0;
+        if ms * langevin(3.0 * chi * h / ms) > m {
+            lo = m;
+        } else {
+            hi = m;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+#[test]
+fn a_saturating_sphere_levels_off_at_the_langevin_magnetisation() {
+    // A ball of radius 8 d (2176 particles) in zero gravity in 3·10⁴ A/m, χ = 1, M_s = 10⁴ A/m:
+    // the linear material would reach 3χ/(3 + χ) H₀ = 22.5 kA/m; Langevin's, with the inside
+    // field H₀ − M/3, 8.77 kA/m. The secant susceptibility follows the last step's field (at
+    // the first, the applied one), so after six steps of 10⁻⁴ s (the particles move less than
+    // 10⁻³ d) the mean magnetisation is within 5 % of that, and no particle is above M_s.
+    let w = common::scene(
+        r#"{
+  "simulation": { "particle_radius": 0.0005, "end_time": 1, "gravity": [0, 0, 0],
+                  "pressure": { "method": "dfsph" } },
+  "materials": { "ferro": { "density": 1200,
+    "magnetic": { "method": "huang2019", "susceptibility": 1, "saturation": 10000,
+                  "applied_field": [0, 30000, 0] } } },
+  "objects": [{ "type": "fluid_sphere", "material": "ferro", "center": [0, 0, 0], "radius": 0.008 }]
+}"#,
+    );
+    let mut w = w.world;
+    let exact = langevin_sphere(30000.0, 1.0, 10000.0);
+    let mut means = vec![];
+    for _ in 0..6 {
+        w.step(1e-4).unwrap_or_else(|e| panic!("{e}"));
+        let m = vectors(&w, "magnetisation");
+        means.push(m.iter().map(|m| m.y).sum::<f64>() / m.len() as f64);
+        assert!(m.iter().all(|m| m.length() < 10000.0), "above saturation");
+    }
+    println!(
+        "{} particles: mean M by step {means:.0?} A/m, Langevin sphere {exact:.0}",
+        w.particles.len()
+    );
+    assert!((exact - 8770.0).abs() < 20.0, "{exact}");
+    let last = means[means.len() - 1];
+    assert!((last / exact - 1.0).abs() < 0.05, "{last} against {exact}");
+}
+
 #[test]
 fn a_zero_field_leaves_the_scene_as_it_is_without_the_block() {
     let mut a = droplet(r#""susceptibility": 2, "applied_field": [0, 0, 0]"#);
@@ -342,7 +394,8 @@ fn a_zero_field_leaves_the_scene_as_it_is_without_the_block() {
 
 #[test]
 fn magnetic_runs_do_not_depend_on_the_thread_count() {
-    // Five steps with a point magnet and a uniform field, by the octree and by the direct sums.
+    // Five steps with a point magnet and a uniform field on a saturating fluid, by the octree
+    // and by the direct sums.
     for opening in [0.6, 0.0] {
         let run = |threads| {
             rayon::ThreadPoolBuilder::new()
@@ -351,7 +404,7 @@ fn magnetic_runs_do_not_depend_on_the_thread_count() {
                 .unwrap()
                 .install(|| {
                     let mut w = droplet(&format!(
-                        r#""susceptibility": 1.5, "applied_field": [2000, 0, 5000], "magnet_moment": [0, 2, 0], "magnet_position": [0.003, 0.03, 0.003], "opening": {opening}"#
+                        r#""susceptibility": 1.5, "saturation": 4000, "applied_field": [2000, 0, 5000], "magnet_moment": [0, 2, 0], "magnet_position": [0.003, 0.03, 0.003], "opening": {opening}"#
                     ));
                     for _ in 0..5 {
                         w.step(1e-4).unwrap_or_else(|e| panic!("{e}"));

@@ -7,7 +7,11 @@
 //!    s(t) = min(t/t_ramp, 1);
 //! 2. the moments m_i of the magnetic particles (the module [`super`]: CG on
 //!    m/Γ − K m = H_ext, warm-started from the last step's moments), the smooth magnets of
-//!    smoothing length h̃ = d and volume V_i = m_i/ρ₀;
+//!    smoothing length h̃ = d and volume V_i = m_i/ρ₀. With a saturation magnetisation M_s the
+//!    material follows Langevin's law M = M_s L(3χ|H|/M_s) (L(ξ) = coth ξ − 1/ξ, slope χ at
+//!    H = 0), solved with the secant susceptibility χ_i = M_s L(ξ_i)/|H_i| of the field H_i
+//!    the particle had in the last step: one linear solve per step, and at a steady field its
+//!    fixed point is the Langevin magnetisation;
 //! 3. the force F_i = μ₀ (m_i·∇) H_ext(x_i) + Σ_j T(x_i − x_j; m_j) m_i ([`super::kelvin`]), the
 //!    first term from the magnet (a uniform field pulls on nothing), the second between the
 //!    particles, both sums by the octree ([`super::tree`]) or directly; a_i += F_i/m_i.
@@ -71,6 +75,13 @@ pub const SPEC: MethodSpec = MethodSpec {
         )
         .default_vector([0.0; 3]),
         Param::real(
+            "saturation",
+            "A/m",
+            Range::NON_NEGATIVE,
+            "Saturation magnetisation M_s: M = M_s L(3χ|H|/M_s) (Langevin), which levels off at M_s where a linear material would grow on (ferrofluids 10–50 kA/m); 0 = linear, M = χ H.",
+        )
+        .default(0.0),
+        Param::real(
             "ramp_time",
             "s",
             Range::NON_NEGATIVE,
@@ -81,7 +92,7 @@ pub const SPEC: MethodSpec = MethodSpec {
             "opening",
             "1",
             Range::closed(0.0, 1.0),
-            "Opening parameter θ of the octree (smaller is more accurate and slower; 0.6 gives about 0.2 % in the field, 0.5 % in the force); 0 = the direct O(N²) sums.",
+            "Opening parameter θ of the octree (smaller is more accurate and slower; 0.6 gives about 0.1 % in the field, 0.4 % in the force); 0 = the direct O(N²) sums.",
         )
         .default(tree::DEFAULT_OPENING),
         Param::real(
@@ -144,6 +155,7 @@ pub const METHOD: MaterialMethod = MaterialMethod {
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Coefficients {
     chi: f64,
+    saturation: f64,
     uniform: DVec3,
     magnet: DVec3,
     at: DVec3,
@@ -160,6 +172,15 @@ impl Coefficients {
         }
     }
 
+    /// The secant susceptibility |M|/|H| at a field of strength `h` (A/m): χ for a linear
+    /// material, 3χ L(ξ)/ξ with ξ = 3χ h/M_s for a Langevin one.
+    fn secant(&self, h: f64) -> f64 {
+        if self.saturation <= 0.0 {
+            return self.chi;
+        }
+        self.chi * 3.0 * langevin_over(3.0 * self.chi * h / self.saturation)
+    }
+
     fn has_field(&self) -> bool {
         self.uniform != DVec3::ZERO || self.magnet != DVec3::ZERO
     }
@@ -167,6 +188,16 @@ impl Coefficients {
     /// H_ext(x) at full strength (A/m).
     fn applied(&self, x: DVec3) -> DVec3 {
         self.uniform + dipole_field(x - self.at, self.magnet)
+    }
+}
+
+/// L(ξ)/ξ = (coth ξ − 1/ξ)/ξ, by its series 1/3 − ξ²/45 near 0 where the difference cancels.
+fn langevin_over(xi: f64) -> f64 {
+    let xi = xi.abs();
+    if xi < 1e-2 {
+        1.0 / 3.0 - xi * xi / 45.0
+    } else {
+        (1.0 / xi.tanh() - 1.0 / xi) / xi
     }
 }
 
@@ -198,6 +229,7 @@ fn configure(a: &Args, _: &MaterialInfo) -> Result<Install, ParamError> {
     let v = |key: &str| DVec3::from_array(a.vector(key));
     let coef = Coefficients {
         chi: a.real("susceptibility"),
+        saturation: a.real("saturation"),
         uniform: v("applied_field"),
         magnet: v("magnet_moment"),
         at: v("magnet_position"),
@@ -260,7 +292,9 @@ impl Stage for Magnetism {
         &mut self,
         s: &mut crate::checkpoint::State,
     ) -> Result<(), crate::checkpoint::CheckpointError> {
-        s.value("moment", &mut self.moment)
+        s.value("moment", &mut self.moment)?;
+        // The next step's secant susceptibilities come from these.
+        s.value("field", &mut self.field)
     }
 
     fn permute(&mut self, perm: &[u32], _: &Particles) {
@@ -397,14 +431,20 @@ impl Force for Magnetism {
         let members: Vec<usize> = (0..p.len()).filter(|&i| of(i).is_some()).collect();
         let x: Vec<DVec3> = members.iter().map(|&i| dvec(p.x[i])).collect();
         let volume: Vec<f64> = members.iter().map(|&i| p.rest_volume[i] as f64).collect();
-        let chi: Vec<f64> = members
-            .iter()
-            .map(|&i| of(i).map_or(0.0, |c| c.chi))
-            .collect();
         let applied: Vec<DVec3> = members
             .par_iter()
             .zip(&x)
             .map(|(&i, &xi)| of(i).map_or(DVec3::ZERO, |c| c.applied(xi) * c.strength(t)))
+            .collect();
+        // The field each particle had in the last step, or at the first the applied one.
+        let fresh = self.field.len() == p.len();
+        let chi: Vec<f64> = members
+            .iter()
+            .zip(&applied)
+            .map(|(&i, h)| {
+                let h = if fresh { dvec(self.field[i]) } else { *h };
+                of(i).map_or(0.0, |c| c.secant(h.length()))
+            })
             .collect();
         let warm: Option<Vec<DVec3>> = (self.moment.len() == p.len())
             .then(|| members.iter().map(|&i| self.moment[i]).collect());
