@@ -25,8 +25,8 @@ const LEAF: usize = 16;
 /// The opening parameter θ a scene gets by default. RMS relative error from the direct sums
 /// and time on a 20 000-magnet blob (this file's test, 2 threads): θ = 0.5: field 4.3e-4
 /// (0.27 s), force 1.4e-3 (0.70 s); 0.6: 9.1e-4 (0.21 s), 3.4e-3 (0.50 s); 0.7: 1.8e-3
-/// (0.17 s), 6.0e-3 (0.47 s); 0.8: 4.5e-3 (0.12 s), 1.7e-2 (0.44 s). The force's reach of 4h̃
-/// keeps it mostly near field, so a larger θ saves it little.
+/// (0.17 s), 6.0e-3 (0.47 s); 0.8: 4.5e-3 (0.12 s), 1.7e-2 (0.44 s). The force's near field
+/// reaches 4h̃, twice the field's, so a larger θ saves it little.
 pub const DEFAULT_OPENING: f64 = 0.6;
 
 /// A cube of the octree: its magnets are `order[start..end]`; children (if any) are
@@ -63,10 +63,9 @@ pub struct Tree {
 
 impl Tree {
     /// The octree of the points `x` at spacing `spacing` (cells split until they hold at most
-    /// [`LEAF`]). The root's side is `spacing` × 2^k: at any N, a cell of side 2 × `spacing`
-    /// holds about 8 points at that spacing and its parent 64, so the leaves are alike. With the
-    /// side fitted to the points' extent instead, the leaves held 3 to 13 points by how N fell
-    /// between the levels, and the time per point moved by 2× between sizes.
+    /// [`LEAF`]). The root's side is `spacing` × 2^k, so that at any N a cell of side
+    /// 2 × `spacing` holds about 8 points at that spacing and its parent 64: the leaves, and the
+    /// time per point, are alike from one N to the next.
     pub fn new(x: &[DVec3], spacing: f64) -> Self {
         let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
         for &p in x {
