@@ -1,5 +1,6 @@
 //! Huang, Hädrich & Michels 2019, "On the accurate large-scale simulation of ferrofluids"
-//! (METHODS.md §12): a linear magnetic fluid in an applied field, as an explicit force.
+//! (METHODS.md §12): a magnetisable fluid, linear or saturating, in an applied field, as an
+//! explicit force.
 //!
 //! Every step, at the positions the step starts from:
 //! 1. the applied field H_ext(x_i, t) = s(t) [H₀ + H_dip(x_i − x_m)], with a uniform H₀, a point
@@ -41,7 +42,7 @@ use crate::{Real, Vec3};
 /// The `magnetic` slot of a material.
 pub const SLOT: SlotSpec = SlotSpec {
     key: "magnetic",
-    doc: "Makes the material magnetic: a linear magnetisable fluid (a ferrofluid) in an applied field, picked by `method`. Default none.",
+    doc: "Makes the material magnetic: a magnetisable fluid (a ferrofluid), linear or saturating, in an applied field, picked by `method`. Default none.",
     solid: false,
 };
 
